@@ -1,13 +1,18 @@
-"""Shared fixtures: a test that leaves a python-can bus open fails; `vcan` tests need vcan0."""
+"""Shared fixtures: a test that leaves a python-can bus open fails; `vcan` tests need vcan0;
+unique virtual buses; demo logs recorded by the real nodes."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import socket
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import can
 import pytest
+
+from hilbridge.transport import open_bus
 
 
 def vcan_available(channel: str = "vcan0") -> bool:
@@ -51,3 +56,55 @@ def _no_bus_left_open(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
         bus.shutdown()
     if left_open:
         pytest.fail(f"test left {len(left_open)} CAN bus(es) open: {left_open!r}")
+
+
+_ids = itertools.count()
+
+
+@pytest.fixture
+def channel() -> str:
+    """A virtual channel name no other test uses."""
+    return f"test-nodes-{os.getpid()}-{next(_ids)}"
+
+
+@pytest.fixture
+def make_bus(channel: str) -> Iterator[Callable[[], can.BusABC]]:
+    """Open virtual buses on the test's channel; all are shut down at teardown."""
+    buses: list[can.BusABC] = []
+
+    def make() -> can.BusABC:
+        bus = open_bus(interface="virtual", channel=channel)
+        buses.append(bus)
+        return bus
+
+    yield make
+    for bus in buses:
+        bus.shutdown()
+
+
+@pytest.fixture
+def pair() -> Iterator[tuple[can.BusABC, can.BusABC]]:
+    channel = f"faults-test-{next(_ids)}"
+    a = can.Bus(interface="virtual", channel=channel)
+    b = can.Bus(interface="virtual", channel=channel)
+    yield a, b
+    a.shutdown()
+    b.shutdown()
+
+
+@pytest.fixture(scope="module")
+def demo_logs(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Path]:
+    """``demo_logs(".blf")``: a lockstep demo log in that format (recorded once per module)."""
+    cache: dict[str, Path] = {}
+    base = tmp_path_factory.mktemp("demo")
+
+    def get(suffix: str) -> Path:
+        if suffix not in cache:
+            from logs_fixtures import record_demo  # tests/ is on pythonpath (pyproject)
+
+            path = base / f"run{suffix}"
+            record_demo(path)
+            cache[suffix] = path
+        return cache[suffix]
+
+    return get

@@ -1,6 +1,6 @@
 """``hilbridge rerun``: bit-exact re-runs of lockstep logs recorded by the real nodes.
 
-Needs the nodes and ``demo`` (engineer D) through the ``demo_logs`` fixture.
+Needs the nodes and ``demo`` through the ``demo_logs`` fixture.
 """
 
 from __future__ import annotations

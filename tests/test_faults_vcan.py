@@ -1,6 +1,7 @@
 """The fault wrapper and the proxy on real SocketCAN (vcan0): same code as on `virtual`.
 
-Run through ``hil/with-vcan pytest -m vcan tests/faults`` where the host kernel has no CAN.
+Run through ``hil/with-vcan pytest -m vcan tests/test_faults_vcan.py`` where the host
+kernel has no CAN.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``hilbridge report``: CSV, PNG and summary from logs recorded by the real nodes."""
+"""``hilbridge report``: CSV, PNG and summary from logs; bad input is a one-line error."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ import csv
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
-from logs_fixtures import DEMO_TICKS
+from logs_fixtures import DEMO_TICKS, edit_sidecar, small_log
 
 from hilbridge.cli import main as cli
 from hilbridge.codec import Codec, PositionFrame, default_dbc_path
@@ -118,3 +119,49 @@ def test_candump_log_of_hilbridge_frames(tmp_path: Path) -> None:
     out = tmp_path / "rep"
     assert cli(["report", str(log), "-o", str(out)]) == 0
     assert "| Position | 20 |" in (out / "summary.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("changes", "words"),
+    [
+        ({"run": "x"}, "'run' is not a table"),
+        ({"dbc": "x"}, "'dbc' is not a table"),
+        ({"dbc": {"sha256": 5}}, "dbc.sha256 is not a string"),
+    ],
+)
+@pytest.mark.parametrize("command", ["rerun", "report"])
+def test_malformed_sidecar_is_a_one_line_error(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    changes: dict[str, Any],
+    words: str,
+    command: str,
+) -> None:
+    path = small_log(tmp_path / "run.log")
+    edit_sidecar(path, **changes)
+    extra = ["-o", str(tmp_path / "rep"), "--no-plots"] if command == "report" else []
+    assert cli([command, str(path), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"hilbridge {command}: {path}: ") and words in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "rep").exists()
+
+
+def test_report_into_an_existing_file_is_a_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = small_log(tmp_path / "run.log")
+    target = tmp_path / "taken"
+    target.write_text("keep me")
+    assert cli(["report", str(path), "-o", str(target), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"hilbridge report: {target}: cannot write the report")
+    assert target.read_text() == "keep me"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".taken.")] == []
+
+
+def test_report_tolerates_odd_sidecar_versions(tmp_path: Path) -> None:
+    path = small_log(tmp_path / "run.log")
+    edit_sidecar(path, versions="unknown")
+    assert cli(["report", str(path), "-o", str(tmp_path / "rep"), "--no-plots"]) == 0
+    assert "hilbridge None" in (tmp_path / "rep" / "summary.md").read_text()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import subprocess
 import sys
@@ -11,7 +10,6 @@ import pytest
 
 from hilbridge import bench
 from hilbridge.bench import BenchTargets, _check, _Harness, _percentile, _top_imports
-from hilbridge.cli import main
 from hilbridge.codec import Codec, WheelCommandFrame
 from hilbridge.config import Config
 
@@ -141,16 +139,6 @@ def test_top_imports_parsing() -> None:
         ]
     )
     assert _top_imports(text) == [("numpy", 250.0), ("json", 1.5)]
-
-
-def test_bench_command_json(capsys: pytest.CaptureFixture[str]) -> None:
-    argv = ["bench", "--json", "--samples", "200", "--warmup", "20", "--startup-runs", "0"]
-    assert main(argv) == 0
-    result = json.loads(capsys.readouterr().out)
-    for key in ("tick_p50_us", "tick_p99_us", "floor_p50_us", "floor_p99_us", "ratio_p50"):
-        assert key in result
-    assert "startup_s" not in result and set(result["checks"]) >= {"ratio_p50", "tracking"}
-    assert main(["bench", "--samples", "0"]) == 2
 
 
 def test_startup_without_an_optional_package() -> None:

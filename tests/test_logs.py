@@ -7,6 +7,8 @@ import enum
 import gzip
 import hashlib
 import json
+import os
+import stat
 import subprocess
 import sys
 import threading
@@ -14,6 +16,7 @@ from pathlib import Path
 
 import can
 import pytest
+from logs_fixtures import edit_sidecar, small_log
 
 from hilbridge.logs import LogError, RunLog, read_log, read_sidecar, sidecar_path
 
@@ -429,3 +432,30 @@ def test_a_frame_the_writer_refuses_is_counted(tmp_path: Path) -> None:
     side = read_sidecar(path)
     assert side is not None and side["unlogged"] == 1 and side["frames"] == 2
     assert [m.arbitration_id for m in read_log(path).messages] == [1, 3]
+
+
+def test_sidecar_has_the_logs_permissions(tmp_path: Path) -> None:
+    old = os.umask(0o022)
+    try:
+        path = small_log(tmp_path / "run.log")
+    finally:
+        os.umask(old)
+    mode = stat.S_IMODE(path.stat().st_mode)
+    assert mode == 0o644
+    assert stat.S_IMODE(sidecar_path(path).stat().st_mode) == mode
+
+
+def test_a_boolean_frame_count_is_not_a_count(tmp_path: Path) -> None:
+    path = small_log(tmp_path / "run.log", n=1)
+    edit_sidecar(path, frames=False)  # False == 0 != 1, but a bool is not a frame count
+    contents = read_log(path)
+    assert contents.complete and len(contents.messages) == 1
+
+
+def test_a_text_log_cut_mid_line_says_truncated(tmp_path: Path) -> None:
+    path = small_log(tmp_path / "run.log", n=20)
+    text = path.read_bytes()
+    cut = text.rfind(b"(", 0, len(text) // 2) + 5  # inside a timestamp
+    (tmp_path / "cut.log").write_bytes(text[:cut])
+    with pytest.raises(ValueError, match=r"cut\.log: line \d+: .*truncated"):
+        read_log(tmp_path / "cut.log")

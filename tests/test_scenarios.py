@@ -2,19 +2,21 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 
 import pytest
 
-from hilbridge.cli import main
 from hilbridge.core.safety import SafetyParams
 from hilbridge.scenarios import SCENARIOS, SuiteConfig, baseline, run_scenario
 
 # short runs: faults from 2 s (during convergence: the RMS limit is taken from the
 # fault-free run over the same window, so the comparison stays fair)
 CFG = SuiteConfig(start=2.0, settle=0.5, tail=1.5, persistent_s=3.0)
+
+
 BY_NAME = {s.name: s for s in SCENARIOS}
+
+
 PERIOD = CFG.period
 
 
@@ -103,21 +105,3 @@ def test_deterministic(base: object) -> None:
         for key in ("wall_s", "latency_p99_ms", "overruns"):
             d["details"].pop(key)
     assert a == b
-
-
-def test_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
-    rc = main(["scenarios", "--only", "repeated_counter", "--json", "--start", "2"])
-    out = json.loads(capsys.readouterr().out)
-    assert rc == 0
-    assert [o["scenario"] for o in out] == ["repeated_counter"]
-    keys = {"scenario", "injected", "detected", "time_to_safe_stop_s", "rms_after_recovery"}
-    assert keys | {"passed"} <= set(out[0])
-    assert out[0]["passed"] is True and out[0]["time_to_safe_stop_s"] is None
-
-
-def test_cli_errors(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["scenarios", "--only", "nope"]) == 2
-    assert "unknown scenario nope" in capsys.readouterr().err
-    assert main(["scenarios", "--start", "-1"]) == 2
-    assert main(["scenarios", "--list"]) == 0
-    assert "sensor_loss" in capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""``hilbridge replay``: logs played onto python-can's in-process virtual bus."""
+"""``hilbridge replay``: every frame in order, timing options, bad input."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 
 import can
 import pytest
+from logs_fixtures import small_log
 
 from hilbridge.cli import main as cli
 from hilbridge.commands.replay import parse_ids
@@ -107,3 +108,14 @@ def test_bad_options(tmp_path: Path, argv: list[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         cli(["replay", str(tmp_path / "x.log"), *argv])
     assert exc.value.code == 2
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan"])
+def test_replay_refuses_a_skip_that_is_not_positive(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], value: str
+) -> None:
+    path = small_log(tmp_path / "run.log")
+    with pytest.raises(SystemExit) as exc:
+        cli(["replay", str(path), "--skip", value, "--fast", "-q", "-i", "virtual", "-c", "r3"])
+    assert exc.value.code == 2
+    assert "--skip: must be > 0" in capsys.readouterr().err

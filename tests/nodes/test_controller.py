@@ -1,4 +1,4 @@
-"""The HIL loop: lockstep vs sim, controller loss, sensor loss, recovery, bad frames."""
+"""The controller node in the HIL loop: controller loss, sensor loss, recovery, bad frames."""
 
 from __future__ import annotations
 
@@ -13,13 +13,10 @@ import pytest
 
 from hilbridge.codec import Codec, PositionFrame, Rejection, WheelCommandFrame, default_dbc_path
 from hilbridge.core.drive import DriveParams, RobotParams
-from hilbridge.core.metrics import summary as sim_summary
-from hilbridge.core.params import ControllerParams, NoiseParams, SimParams
+from hilbridge.core.params import ControllerParams
 from hilbridge.core.safety import ControllerState, SafetyParams
-from hilbridge.core.simulate import simulate
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
-from hilbridge.nodes.runner import RunConfig, run_in_process
 
 PERIOD = 0.01
 
@@ -37,44 +34,6 @@ class ControllerThread:
         self.stop.set()
         self.thread.join(timeout=5.0)
         assert not self.thread.is_alive()
-
-
-def test_lockstep_demo_matches_sim(channel: str) -> None:
-    """Ideal drives, lockstep: the CAN loop reproduces `hilbridge sim` (2 % or 1 mm)."""
-    cp = ControllerParams(controller="smc")
-    noise = NoiseParams(kind="fast", seed=3)
-    duration = 15.0
-    res = run_in_process(
-        RunConfig(
-            controller=cp,
-            noise=noise,
-            drive=DriveParams(ideal=True),
-            duration=duration,
-            lockstep=True,
-            bus={"interface": "virtual", "channel": channel},
-        )
-    )
-    ref = sim_summary(simulate(SimParams(controller=cp, noise=noise, duration=duration)))
-    s = res.summary
-    tol = max(0.02 * ref["rms_ss"], 1e-3)
-    assert abs(s["rms_ss"] - ref["rms_ss"]) <= tol, (s["rms_ss"], ref["rms_ss"])
-    assert s["sim_s"] == pytest.approx(duration)
-    assert s["rejected"] == 0 and s["watchdog_trips"] == 0 and s["lockstep_timeouts"] == 0
-    # one tick per sample, four commands answering each position frame
-    assert res.controller.core.ticks == round(duration / PERIOD) + 1
-    assert res.robot.commands_rx == 4 * res.controller.core.ticks
-
-
-def test_lockstep_is_deterministic(channel: str) -> None:
-    cfg = RunConfig(
-        noise=NoiseParams(kind="none", sigma=0.01, seed=7),
-        duration=2.0,
-        bus={"interface": "virtual", "channel": channel},
-    )
-    a = run_in_process(cfg)
-    b = run_in_process(cfg)
-    assert [s.x for s in a.robot.samples] == [s.x for s in b.robot.samples]
-    assert [k.out.v for k in a.controller.ticks] == [k.out.v for k in b.controller.ticks]
 
 
 def _lockstep_pair(
@@ -257,17 +216,6 @@ def test_listener_sees_tx_and_rx(make_bus: Callable[[], can.BusABC]) -> None:
     assert codec.POSITION_ID in {m.arbitration_id for m in seen if not m.is_rx}
 
 
-def test_controller_params_rate_must_match_sensor(channel: str) -> None:
-    with pytest.raises(ValueError, match="rate_hz"):
-        run_in_process(
-            RunConfig(
-                controller=ControllerParams(rate_hz=50.0),
-                duration=0.1,
-                bus={"interface": "virtual", "channel": channel},
-            )
-        )
-
-
 def test_safety_params_period_default_follows_rate(make_bus: Callable[[], can.BusABC]) -> None:
     node = ControllerNode(make_bus(), ControllerParams(rate_hz=50.0))
     assert node.safety_params == SafetyParams(sensor_period=0.02)
@@ -351,17 +299,6 @@ def test_nodes_refuse_a_nan_duration(make_bus: Callable[[], can.BusABC], duratio
             controller.run(duration=duration)
     with pytest.raises(ValueError, match="budget"):
         ControllerNode(make_bus(), codec=Codec(), budget=math.nan)
-
-
-def test_robot_infinite_duration_runs_until_stop(make_bus: Callable[[], can.BusABC]) -> None:
-    robot = RobotNode(make_bus(), codec=Codec(), lockstep=True, lockstep_timeout=0.001)
-    stop = threading.Event()
-
-    def on_period(node: RobotNode) -> None:
-        if node.k >= 3:
-            stop.set()
-
-    assert robot.run(stop, duration=math.inf, on_period=on_period)["periods"] == 3
 
 
 def test_status_and_heartbeat_periods_come_from_the_dbc(

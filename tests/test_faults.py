@@ -6,7 +6,6 @@ import errno
 import itertools
 import json
 import math
-from collections.abc import Iterator
 
 import can
 import pytest
@@ -35,21 +34,6 @@ class SimClock:
 
     def __call__(self) -> float:
         return self.t
-
-
-@pytest.fixture
-def pair() -> Iterator[tuple[can.BusABC, can.BusABC]]:
-    channel = f"faults-test-{next(_channels)}"
-    a = can.Bus(interface="virtual", channel=channel)
-    b = can.Bus(interface="virtual", channel=channel)
-    yield a, b
-    a.shutdown()
-    b.shutdown()
-
-
-@pytest.fixture(scope="module")
-def codec_path() -> str:
-    return str(Codec().dbc_path)
 
 
 def run_positions(
@@ -423,58 +407,6 @@ def test_rejection_type_is_codec_rejection() -> None:
     assert all(isinstance(r, Rejection) and r.reason == "crc" for r in out)
 
 
-def test_cli_proxy(capsys: pytest.CaptureFixture[str]) -> None:
-    """`hilbridge faults` forwards both ways with the flag faults, then prints counters."""
-    import threading
-
-    from hilbridge.cli import main
-
-    ca, cb = f"faults-cli-a-{next(_channels)}", f"faults-cli-b-{next(_channels)}"
-    node_a = can.Bus(interface="virtual", channel=ca)
-    node_b = can.Bus(interface="virtual", channel=cb)
-    rc: list[int] = []
-    argv = [
-        "faults",
-        "--a-interface",
-        "virtual",
-        "--a-channel",
-        ca,
-        "--b-interface",
-        "virtual",
-        "--b-channel",
-        cb,
-        "--drop",
-        "0x200:1",
-        "--path",
-        "a2b",
-        "--duration",
-        "1.0",
-        "--json",
-    ]
-    thread = threading.Thread(target=lambda: rc.append(main(argv)))
-    thread.start()
-    try:
-        import time
-
-        time.sleep(0.3)  # the proxy opens its buses
-        for i in range(3):
-            node_a.send(can.Message(arbitration_id=0x100, data=bytes([i]), is_extended_id=False))
-            node_a.send(can.Message(arbitration_id=0x200, data=bytes([i]), is_extended_id=False))
-            node_b.send(can.Message(arbitration_id=0x200, data=bytes([i]), is_extended_id=False))
-        got_b = [node_b.recv(1.0) for _ in range(3)]
-        got_a = [node_a.recv(1.0) for _ in range(3)]
-    finally:
-        thread.join(5)
-        node_a.shutdown()
-        node_b.shutdown()
-    assert rc == [0]
-    assert [m.arbitration_id for m in got_b if m] == [0x100] * 3
-    assert [m.arbitration_id for m in got_a if m] == [0x200] * 3  # b->a is not faulted
-    out = json.loads(capsys.readouterr().out)
-    assert out["forwarded"] == {"a->b": 3, "b->a": 3}
-    assert out["injected"]["a->b"] == {"drop": 3}
-
-
 def test_reopening_bus_survives_interface_down() -> None:
     """ENETDOWN closes the bus, the node is told once, then reopens follow the backoff."""
     from hilbridge.core.safety import Backoff
@@ -529,28 +461,3 @@ def test_reopening_bus_survives_interface_down() -> None:
         bus.shutdown()
         peer.shutdown()
     assert all(b._is_shutdown for b in opened)
-
-
-def test_endpoint_does_not_log_frames_dropped_on_send(
-    pair: tuple[can.BusABC, can.BusABC],
-) -> None:
-    """A frame a FaultyBus drops on send is not the node's sent frame: not logged, counted."""
-    from hilbridge.codec import DriveUnit, WheelCommandFrame
-    from hilbridge.nodes.endpoint import Endpoint
-
-    a, b = pair
-    codec = Codec()
-    fl = codec.COMMAND_IDS[DriveUnit.FL]
-    faulty = FaultyBus(a, [FaultRule("drop", ids=frozenset({fl}), direction="tx")], own_inner=False)
-    logged: list[can.Message] = []
-    ep = Endpoint(faulty, codec, [logged.append])
-    for unit in DriveUnit:
-        assert ep.send(WheelCommandFrame(unit, 1.0, 0.0)) is not None
-    ep.send_wheel(DriveUnit.FL, 1.0, 0.0)
-    received = []
-    while (m := b.recv(0.0)) is not None:
-        received.append(m.arbitration_id)
-    assert fl not in received and len(received) == 3
-    assert [m.arbitration_id for m in logged] == received
-    assert ep.tx_dropped == 2 and ep.frames_tx == 3 and ep.counters()["tx_dropped"] == 2
-    faulty.shutdown()

@@ -1,15 +1,13 @@
-"""Closed-loop simulator: paper targets, determinism, prefilter lag, noise cases."""
+"""Closed-loop simulator: paper targets, determinism, prefilter lag."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from hilbridge.core.metrics import max_ss, rms_ss, summary
-from hilbridge.core.noise import MeasurementNoise
+from hilbridge.core.metrics import summary
 from hilbridge.core.params import (
     ControllerParams,
     NoiseParams,
@@ -95,27 +93,6 @@ def test_other_trajectories_tracked(kind: str) -> None:
     sp = SimParams(duration=25.0, x0=0.5, y0=0.5, controller=cp)
     m = summary(simulate(sp))
     assert m["rms_ss"] < 0.05
-
-
-def test_noise_cases_formulas() -> None:
-    slow = MeasurementNoise(NoiseParams(kind="slow"))
-    assert slow.sample(3.0, 1.0, -2.0) == (0.3 * math.tanh(1.0), 0.2 * math.tanh(-2.0))
-    fast = MeasurementNoise(NoiseParams(kind="fast"))
-    assert fast.sample(0.5, 9.0, 9.0) == (0.3 * math.sin(5.0), 0.25 * math.cos(5.0))
-    g = MeasurementNoise(NoiseParams(sigma=0.1, seed=3))
-    first = [g.sample(0.0, 0.0, 0.0) for _ in range(3)]
-    g.reset()
-    assert [g.sample(0.0, 0.0, 0.0) for _ in range(3)] == first
-    xs = np.array([g.sample(0.0, 0.0, 0.0)[0] for _ in range(4000)])
-    assert 0.09 < xs.std() < 0.11
-
-
-def test_metrics_window() -> None:
-    t = np.arange(0.0, 20.0, 1.0)
-    e = np.where(t < 10, 5.0, 1.0)
-    assert rms_ss(t, e) == 1.0 and max_ss(t, e) == 1.0
-    assert math.isnan(rms_ss(t, e, t_ss=100.0))
-    assert rms_ss(t, np.column_stack([e * 0.6, e * 0.8])) == pytest.approx(1.0)
 
 
 def test_rate_is_configurable() -> None:

@@ -1,6 +1,7 @@
 """Replay onto real SocketCAN, captured by can-utils' ``candump -L``, then re-run exactly.
 
-Needs vcan0 (run through ``hil/with-vcan pytest -m vcan tests/logs``) and can-utils.
+Needs vcan0 (run through ``hil/with-vcan pytest -m vcan tests/vcan/test_logs_vcan.py``)
+and can-utils.
 """
 
 from __future__ import annotations

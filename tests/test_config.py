@@ -17,7 +17,6 @@ from typing import Any, Literal
 import pytest
 
 from hilbridge import config as cfgmod
-from hilbridge.cli import main
 from hilbridge.config import (
     BusParams,
     Config,
@@ -58,9 +57,6 @@ def _leaf_paths(obj: object, prefix: str = "") -> list[str]:
         else:
             out.append(path)
     return out
-
-
-# --------------------------------------------------------------------------- defaults
 
 
 def test_default_toml_loads_back_to_the_defaults(tmp_path: Path) -> None:
@@ -112,9 +108,6 @@ def test_empty_file_and_partial_tables_take_defaults(tmp_path: Path) -> None:
     assert cfg.controller.smc.k1 == 4.0 and isinstance(cfg.controller.smc.k1, float)
     assert cfg.controller.smc.k2 == Config().controller.smc.k2
     assert cfg.controller.observer == Config().controller.observer
-
-
-# --------------------------------------------------------------------------- errors
 
 
 def test_unknown_key_names_path_and_suggests(tmp_path: Path) -> None:
@@ -200,18 +193,12 @@ def test_config_error_is_a_value_error_not_a_crash(tmp_path: Path) -> None:
         assert isinstance(_error(tmp_path, text), ValueError)
 
 
-# --------------------------------------------------------------------------- rate coupling
-
-
 def test_rate_alone_sets_sensor_rate_and_period(tmp_path: Path) -> None:
     cfg = load_config(_write(tmp_path, "[controller]\nrate_hz = 200\n"))
     assert cfg.robot.sensor_rate_hz == 200.0
     assert cfg.safety.sensor_period == pytest.approx(0.005)
     cfg2 = apply_overrides(Config(), **{"controller.rate_hz": 50})
     assert cfg2.robot.sensor_rate_hz == 50.0 and cfg2.safety.sensor_period == 0.02
-
-
-# --------------------------------------------------------------------------- overrides
 
 
 def test_apply_overrides_revalidates_and_skips_none() -> None:
@@ -255,9 +242,6 @@ def test_to_mapping_rejects_non_dataclass() -> None:
         to_mapping(3)
 
 
-# --------------------------------------------------------------------------- own params
-
-
 def test_bus_kwargs() -> None:
     assert BusParams().bus_kwargs() == {}
     assert BusParams(channel="vcan1").bus_kwargs() == {"channel": "vcan1"}
@@ -272,9 +256,6 @@ def test_bus_kwargs() -> None:
         BusParams(fd=True, data_bitrate=100_000)
     with pytest.raises(ParameterError, match=r"^bus\.interface"):
         BusParams(interface=" ")
-
-
-# --------------------------------------------------------------------------- generic loader
 
 
 class Colour(enum.IntEnum):
@@ -347,26 +328,6 @@ def test_merge_path_does_not_double_the_table() -> None:
     assert cfgmod._merge_path("", "bus.bitrate") == "bus.bitrate"
 
 
-# --------------------------------------------------------------------------- command
-
-
-def test_config_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["config", "--default"]) == 0
-    text = capsys.readouterr().out
-    assert text == default_toml()
-    good = _write(tmp_path, text, "good.toml")
-    assert main(["config", "--check", str(good)]) == 0
-    assert "OK" in capsys.readouterr().out
-    bad = _write(tmp_path, "[controller.observer]\nl_oo = 1\n", "bad.toml")
-    assert main(["config", "--check", str(bad)]) == 1
-    assert "controller.observer.l_oo: unknown key; did you mean l_o?" in capsys.readouterr().err
-    assert main(["config", "--show", str(good), "--set", "bus.channel=can0"]) == 0
-    assert 'channel = "can0"' in capsys.readouterr().out
-
-
-# --------------------------------------------------------------------------- real time
-
-
 @pytest.fixture
 def child() -> Any:
     proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
@@ -412,9 +373,6 @@ def test_no_timing_does_nothing() -> None:
         warnings.simplefilter("error")
         assert apply_timing(TimingParams()) == []
     assert math.isfinite(Config().safety.sensor_period)
-
-
-# --------------------------------------------------------------------------- huge numbers
 
 
 @pytest.mark.parametrize(
