@@ -609,8 +609,8 @@ class Codec:
         }
         return tuple(sorted(ids))
 
-    #: Kernel filters work on ID blocks of this mask (0x100 commands and position, 0x200
-    #: drive statuses, 0x300 controller status, 0x700 heartbeats).
+    #: Kernel filters work on ID blocks of this mask (0x100: commands, position, drive and
+    #: controller statuses; 0x600: heartbeats; see the ID plan in docs/drives.md).
     ID_BLOCK_MASK = 0x700
 
     def can_filters(self, node: str) -> list[dict[str, Any]]:

@@ -30,8 +30,8 @@ def reason(r: object) -> str:
 
 
 def test_unknown_standard_id(rx: Codec) -> None:
-    r = rx.decode(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))
-    assert reason(r) == "unknown_id" and r.arbitration_id == 0x123
+    r = rx.decode(can.Message(arbitration_id=0x124, data=bytes(8), is_extended_id=False))
+    assert reason(r) == "unknown_id" and r.arbitration_id == 0x124
     assert rx.rejections == {"unknown_id": 1}
 
 
@@ -95,7 +95,7 @@ def test_not_a_message_is_malformed(rx: Codec) -> None:
 @settings(max_examples=400)
 @given(
     arbitration_id=st.sampled_from(
-        [0x100, 0x101, 0x102, 0x103, 0x110, 0x200, 0x203, 0x300, 0x701, 0x702]
+        [0x101, 0x102, 0x103, 0x104, 0x110, 0x120, 0x123, 0x130, 0x681, 0x682]
     )
     | st.integers(0, 0x7FF),
     data=st.binary(min_size=0, max_size=8),

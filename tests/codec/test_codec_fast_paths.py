@@ -91,14 +91,15 @@ def test_receive_ids_and_filters() -> None:
     rob = set(c.receive_ids("robot"))
     assert set(c.COMMAND_IDS.values()) <= rob and c.POSITION_ID not in rob
     filters = c.can_filters("robot")
-    assert {f["can_id"] for f in filters} == {0x100, 0x300, 0x700}
+    assert {f["can_id"] for f in filters} == {0x100, 0x600}
     assert all(f["can_mask"] == 0x700 and not f["extended"] for f in filters)
 
     def passes(fid: int) -> bool:
         return any(fid & f["can_mask"] == f["can_id"] for f in filters)
 
     assert all(passes(fid) for fid in rob)  # every consumed ID passes
-    assert passes(0x1A5) and passes(0x7A5)  # unknown IDs in our space: seen, counted
-    assert not passes(0x000) and not passes(0x0FF)  # a high-priority babbler: dropped
+    assert passes(0x1A5) and passes(0x6A5)  # unknown IDs in our space: seen, counted
+    # a high-priority babbler and a CANopen heartbeat: dropped
+    assert not passes(0x000) and not passes(0x0FF) and not passes(0x701)
     with pytest.raises(ValueError, match="node"):
         c.receive_ids("babbler")

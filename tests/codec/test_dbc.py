@@ -92,7 +92,7 @@ def test_priorities_safety_first(db: cantools.database.can.Database) -> None:
         i for n, i in ids.items() if n.startswith(("DriveStatus", "ControllerStatus", "Heartbeat"))
     ]
     assert max(safety) < min(others)
-    assert ids["Position"] == 0x110 and ids["WheelCmd_FL"] == 0x100
+    assert ids["Position"] == 0x110 and ids["WheelCmd_FL"] == 0x101
 
 
 def test_cycle_times_100hz(db: cantools.database.can.Database) -> None:
@@ -167,11 +167,11 @@ def test_cantools_decode_reads_a_candump_log(tmp_path: Path) -> None:
     ("edit", "match"),
     [
         (
-            lambda t: t.replace("BO_ 1794 Heartbeat_Robot", "BO_ 1795 Heartbeat_Other"),
+            lambda t: t.replace("BO_ 1666 Heartbeat_Robot", "BO_ 1667 Heartbeat_Other"),
             "Heartbeat_Robot",
         ),
         (lambda t: t.replace('BA_ "HilE2EProfile" BO_ 272 1;\n', ""), "Position must be E2E"),
-        (lambda t: t.replace("BO_ 256 WheelCmd_FL: 6", "BO_ 256 WheelCmd_FL: 1"), "WheelCmd_FL"),
+        (lambda t: t.replace("BO_ 257 WheelCmd_FL: 6", "BO_ 257 WheelCmd_FL: 1"), "WheelCmd_FL"),
     ],
 )
 def test_dbc_that_does_not_fit_the_contract(tmp_path: Path, edit, match: str) -> None:  # type: ignore[no-untyped-def]

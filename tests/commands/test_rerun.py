@@ -49,8 +49,8 @@ def test_a_changed_command_is_found_and_described(
     shutil.copy(src, path)
     shutil.copy(src.with_name(src.name + ".json"), path.with_name(path.name + ".json"))
     lines = path.read_text().splitlines(keepends=True)
-    # the 100th WheelCmd_FR frame (ID 0x101): flip one bit of its speed
-    hits = [i for i, ln in enumerate(lines) if ") " in ln and " 101#" in ln]
+    # the 100th WheelCmd_FR frame (ID 0x102): flip one bit of its speed
+    hits = [i for i, ln in enumerate(lines) if ") " in ln and " 102#" in ln]
     i = hits[99]
     head, payload = lines[i].rsplit("#", 1)
     data, direction = payload.split()
@@ -62,7 +62,7 @@ def test_a_changed_command_is_found_and_described(
     assert rc == 1
     assert out["mismatches"] == 1
     first = out["first_mismatch"]
-    assert first["tick"] == 99 and first["id"] == "0x101" and first["name"] == "WheelCmd_FR"
+    assert first["tick"] == 99 and first["id"] == "0x102" and first["name"] == "WheelCmd_FR"
     assert first["t"] == pytest.approx(0.99)
     assert first["expected"].replace(" ", "") == raw.hex().upper()
     assert first["got"].replace(" ", "") == data

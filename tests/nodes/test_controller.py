@@ -306,8 +306,8 @@ def test_status_and_heartbeat_periods_come_from_the_dbc(
 ) -> None:
     dbc = tmp_path / "slow-heartbeat.dbc"
     text = default_dbc_path().read_text()
-    text = text.replace('"GenMsgCycleTime" BO_ 1793 100;', '"GenMsgCycleTime" BO_ 1793 200;')
-    text = text.replace('"GenMsgCycleTime" BO_ 1794 100;', '"GenMsgCycleTime" BO_ 1794 200;')
+    text = text.replace('"GenMsgCycleTime" BO_ 1665 100;', '"GenMsgCycleTime" BO_ 1665 200;')
+    text = text.replace('"GenMsgCycleTime" BO_ 1666 100;', '"GenMsgCycleTime" BO_ 1666 200;')
     dbc.write_text(text)
     c = ControllerNode(make_bus(), codec=Codec(dbc))
     r = RobotNode(make_bus(), codec=Codec(dbc))

@@ -438,7 +438,7 @@ def test_candump_cantools_and_injected_frames(
             "command with bad CRC": f"{cmd_id:03X}#"
             + corrupt(WheelCommandFrame(DriveUnit.FL, 0.0, 0.0)),
             "position with bad CRC": f"{pos_id:03X}#" + corrupt(PositionFrame(1.0, 1.0)),
-            "unknown ID": "7A5#00",
+            "unknown ID": "6A5#00",
         }
         for frame in injected.values():
             subprocess.run([cansend, "vcan0", frame], check=True, timeout=10)
@@ -478,7 +478,7 @@ def test_candump_cantools_and_injected_frames(
         if not re.search(r"::\s+\w+\(", dec) and raw.split()[-1] not in bad_frames
     ]
     assert not undecoded, undecoded[:5]
-    unknown = [dec for raw, dec in zip(lines, out, strict=True) if raw.endswith(" 7A5#00")]
+    unknown = [dec for raw, dec in zip(lines, out, strict=True) if raw.endswith(" 6A5#00")]
     assert len(unknown) == 1 and "Unknown frame id" in unknown[0], unknown
     n_frames = len(lines) - len(injected)
     # candump saw every frame both nodes sent (the injected ones aside)
