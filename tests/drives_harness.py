@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 
 import can
@@ -39,6 +40,15 @@ class Loop:
                 self.unhandled += 1
 
     def step(self, wheels: Sequence[tuple[float, float]] = ((0.0, 0.0),) * 4) -> None:
+        # lockstep: while the adapter's blocking SDO job runs in its worker, simulated time
+        # stands still and only frames move (the job's own timeouts are wall-clock)
+        spins = 0
+        while getattr(self.drives, "configuring", False) and not self.killed and spins < 20000:
+            self._drain(self.bus_c, self.drives.handle)
+            self._drain(self.bus_r, self.twin.handle)
+            self.twin.tick(self.t)
+            time.sleep(0.0002)
+            spins += 1
         if not self.killed:
             self._drain(self.bus_c, self.drives.handle)
             self.drives.tick(self.t)

@@ -206,6 +206,7 @@ class DriveTwin(ABC):
 
 #: registry: name -> (module, Drives class, DriveTwin class), imported on first use
 BACKENDS: dict[str, tuple[str, str, str]] = {
+    "cia402": ("hilbridge.drives.cia402", "Cia402Drives", "Cia402Twin"),
     "odrive": ("hilbridge.drives.odrive", "OdriveDrives", "OdriveTwin"),
 }
 TWINS = BACKENDS

@@ -1,0 +1,155 @@
+"""CiA 402 over canopen: interop with canopen's RemoteNode, start-up of eight axes, faults."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+import can
+import canopen
+import pytest
+from drives_harness import Loop
+
+from hilbridge.core.drive import DriveParams, DriveUnitModel
+from hilbridge.drives.cia402 import Cia402Twin, default_eds_path
+from hilbridge.drives.config import DrivesConfig
+
+WHEELS = ((1.0, 0.3), (1.0, 0.3), (1.0, -0.3), (1.0, -0.3))
+
+
+def test_eds_loads_with_the_objects_the_issue_names() -> None:
+    od = canopen.import_od(str(default_eds_path()), node_id=3)
+    for index in (
+        0x1016,
+        0x1017,
+        0x1018,
+        0x1400,
+        0x1600,
+        0x1800,
+        0x1A00,
+        0x6007,
+        0x6040,
+        0x6041,
+        0x605A,
+        0x6060,
+        0x6083,
+        0x6084,
+        0x6085,
+        0x607A,
+        0x607D,
+        0x6098,
+        0x60FF,
+        0x6502,
+    ):
+        assert index in od, hex(index)
+    assert od[0x1400][1].default == 0x203 and od[0x1800][1].default == 0x183
+    assert od[0x6502].default & 0x1A5 == 0x1A5  # pp, pv, homing, csp, csv
+
+
+def test_canopen_remote_node_reads_identity_and_statusword(
+    make_bus: Callable[[], can.BusABC],
+) -> None:
+    """A client this project did not write: canopen's own RemoteNode, by SDO."""
+    bus_twin, bus_client = make_bus(), make_bus()
+    cfg = DrivesConfig(protocol="cia402")
+    models = [DriveUnitModel(DriveParams(), 0.01) for _ in range(4)]
+    twin = Cia402Twin(cfg, bus_twin.send, models)
+    twin.tick(0.0)  # power-on: boot-up
+    stop = threading.Event()
+
+    def serve() -> None:  # the twin's loop: its endpoint's frames into handle()
+        while not stop.is_set():
+            msg = bus_twin.recv(0.01)
+            if msg is not None:
+                twin.handle(msg, 0.0)
+
+    server = threading.Thread(target=serve, daemon=True)
+    server.start()
+    network = canopen.Network(bus_client)  # canopen's own client: given the bus
+    notifier = can.Notifier(bus_client, [canopen.network.MessageListener(network)], 0.01)
+    try:
+        node = network.add_node(3, str(default_eds_path()))
+        assert node.sdo[0x1018][2].raw == 0x402  # product code
+        assert node.sdo[0x1018][1].raw == 0  # vendor
+        assert node.sdo[0x6041].raw == 0x0040  # SWITCH ON DISABLED after boot
+        assert node.sdo[0x1008].raw == "hilbridge-cia402"
+        node.sdo[0x6060].raw = 3
+        assert node.sdo[0x6060].raw == 3
+        with pytest.raises(canopen.SdoAbortedError) as info:
+            node.sdo[0x6041].raw = 1  # read-only
+        assert info.value.code == 0x06010002
+    finally:
+        notifier.stop()
+        stop.set()
+        server.join(2)
+
+
+def test_eight_axes_start_and_follow(make_bus: Callable[[], can.BusABC]) -> None:
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402"))
+    took = loop.until(lambda: loop.drives.ready, 2.0)
+    assert took < 0.5, (took, [a.startup.error for a in loop.drives.axes], loop.faults)
+    assert all(ax.dev.enabled for ax in loop.twin.axes)
+    loop.run(150, WHEELS)
+    fb = loop.drives.feedback()
+    assert all(f.ready and f.state == "OPERATION ENABLED" for f in fb)
+    assert fb[0].value == pytest.approx(1.0, abs=0.02)
+    assert fb[1].value == pytest.approx(0.3, abs=0.01)
+    assert [m.speed for m in loop.models] == pytest.approx([1.0] * 4, abs=0.02)
+    assert [m.angle for m in loop.models] == pytest.approx([0.3, 0.3, -0.3, -0.3], abs=0.002)
+    # what the job wrote, read back from the twin's object dictionary
+    node = loop.twin.axes[0].node
+    assert int.from_bytes(node.get_data(0x1016, 1), "little") == (0x7F << 16) | 150
+    assert int.from_bytes(node.get_data(0x6007, 0), "little") == 3
+    assert loop.faults == [] and loop.unhandled == 0
+
+
+@pytest.mark.parametrize(
+    ("fault", "kind"),
+    [
+        ("emcy", "emcy"),
+        ("fault_bit", "fault_bit"),
+        ("power_cycle", "power_cycle"),
+        ("silent", "heartbeat"),
+    ],
+)
+def test_injected_fault_is_reported(
+    make_bus: Callable[[], can.BusABC], fault: str, kind: str
+) -> None:
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402"))
+    loop.until(lambda: loop.drives.ready, 2.0)
+    loop.run(30, WHEELS)
+    loop.twin.inject(fault, "FR", "traction", loop.t)
+    took = loop.until(lambda: bool(loop.faults), 1.0, WHEELS)
+    limit = 0.15 + 0.05 + 0.02 if fault == "silent" else 0.02
+    assert took <= limit + 1e-9, (took, loop.faults)
+    assert loop.faults[0].kind == kind and loop.faults[0].axis == "FR traction (node 3)"
+    assert not loop.drives.ready
+    if fault == "power_cycle":
+        loop.run(100, WHEELS)  # not re-enabled silently
+        assert loop.twin.axes[2].dev.state.value == "SWITCH ON DISABLED"
+        loop.drives.recover(loop.t)
+        assert loop.until(lambda: loop.drives.ready, 2.0, WHEELS) < 0.5
+
+
+def test_sdo_timeout_is_one_error_naming_node_and_object(
+    make_bus: Callable[[], can.BusABC],
+) -> None:
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402", sdo_timeout=0.02, sdo_retries=1))
+    loop.twin.inject("no_sdo", "RR", "steering")
+    loop.until(lambda: bool(loop.faults), 5.0)
+    f = loop.faults[0]
+    assert f.kind == "startup" and f.axis == "RR steering (node 8)"
+    assert "node 8: No SDO response received reading 0x1018:01" in f.detail
+
+
+def test_dead_controller_stops_every_wheel(make_bus: Callable[[], can.BusABC]) -> None:
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402", consumer_ms=100))
+    loop.until(lambda: loop.drives.ready, 2.0)
+    loop.run(100, WHEELS)
+    loop.killed = True
+    took = loop.until(lambda: all(abs(m.speed) < 1e-9 for m in loop.models), 2.0)
+    # consumer 0.1 s after the last controller heartbeat (sent every 50 ms), then 1 m/s
+    # at brake_decel 5 m/s^2 = 0.2 s
+    assert 0.2 <= took <= 0.1 + 0.05 + 0.2 + 0.02, took
+    assert loop.twin.consumer_trips == 8
+    assert all(ax.dev.state.value == "QUICK STOP ACTIVE" for ax in loop.twin.axes)
