@@ -46,6 +46,7 @@ from typing import Any, Literal, TypeVar
 from hilbridge.core.drive import DriveParams, RobotParams
 from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError
 from hilbridge.core.safety import SafetyParams
+from hilbridge.drives.config import DrivesConfig
 
 __all__ = [
     "BusParams",
@@ -216,6 +217,9 @@ class Config:
         CAN bus the nodes open.
     timing : TimingParams
         Scheduling: real time or lockstep, SCHED_FIFO, CPU affinity, mlock.
+    drives : DrivesConfig
+        Drive protocol (our DBC frames, CiA 402 or ODrive), node IDs, scaling and limits of
+        both axes of each wheel, heartbeat and watchdog times (docs/drives.md).
     """
 
     controller: ControllerParams = field(default_factory=ControllerParams)
@@ -225,6 +229,7 @@ class Config:
     noise: NoiseParams = field(default_factory=NoiseParams)
     bus: BusParams = field(default_factory=BusParams)
     timing: TimingParams = field(default_factory=TimingParams)
+    drives: DrivesConfig = field(default_factory=DrivesConfig)
 
     def __post_init__(self) -> None:
         rate = self.controller.rate_hz

@@ -63,16 +63,16 @@ def test_saturation_like_the_codec() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [
-        ({"gear_ratio": 0}, "drives.axis.gear_ratio"),
-        ({"gear_ratio": math.nan}, "drives.axis.gear_ratio"),
-        ({"counts_per_rev": -1}, "drives.axis.counts_per_rev"),
-        ({"wheel_radius": "0.1"}, "drives.axis.wheel_radius"),
-        ({"direction": 0}, "drives.axis.direction"),
-        ({"direction": True}, "drives.axis.direction"),
-        ({"speed_unit": "m/s"}, "drives.axis.speed_unit"),
-        ({"position_unit": "deg"}, "drives.axis.position_unit"),
-        ({"angle_min": 1.0, "angle_max": 1.0}, "drives.axis.angle_max"),
-        ({"offset": math.inf}, "drives.axis.offset"),
+        ({"gear_ratio": 0}, "scaling.gear_ratio"),
+        ({"gear_ratio": math.nan}, "scaling.gear_ratio"),
+        ({"counts_per_rev": -1}, "scaling.counts_per_rev"),
+        ({"wheel_radius": "0.1"}, "scaling.wheel_radius"),
+        ({"direction": 0}, "scaling.direction"),
+        ({"direction": True}, "scaling.direction"),
+        ({"speed_unit": "m/s"}, "scaling.speed_unit"),
+        ({"position_unit": "deg"}, "scaling.position_unit"),
+        ({"angle_min": 1.0, "angle_max": 1.0}, "scaling.angle_max"),
+        ({"offset": math.inf}, "scaling.offset"),
     ],
 )
 def test_bad_scaling_names_the_field(kwargs: dict[str, object], field: str) -> None:

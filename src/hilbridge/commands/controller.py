@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
                 budget=None if args.budget_ms is None else args.budget_ms / 1e3,
                 reopen=lambda: open_bus(**kwargs),
                 lockstep_timeout=args.lockstep_timeout,
+                drives=config.drives,
             )
             startup = time.perf_counter() - t_start
             try:

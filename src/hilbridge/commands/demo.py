@@ -70,6 +70,13 @@ def add_common_arguments(p: argparse.ArgumentParser, *, node: str) -> None:
     )
     g.add_argument("--json", action="store_true", help="print one JSON object at exit")
     g.add_argument(
+        "--drives",
+        choices=("dbc", "cia402", "odrive"),
+        default=None,
+        help="drive protocol: our DBC frames (default), CiA 402 or ODrive CANSimple "
+        "(drives.protocol of --config; docs/drives.md)",
+    )
+    g.add_argument(
         "--log",
         metavar="FILE",
         default=None,
@@ -114,6 +121,7 @@ def load_run_config(args: argparse.Namespace) -> Config:
         ("sigma", "noise.sigma"),
         ("seed", "noise.seed"),
         ("ideal_drives", "drive.ideal"),
+        ("drives", "drives.protocol"),
     ):
         value = getattr(args, flag, None)
         if value is not None:
@@ -383,6 +391,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep=mode == "lockstep",
         bus=bus,
         budget=budget,
+        drives=config.drives,
     )
     out = Path(args.out)
     log_path = args.log if args.log else str(out / "run.blf")

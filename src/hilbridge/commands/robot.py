@@ -96,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
                 lockstep_timeout=args.lockstep_timeout,
                 reference=make_trajectory(config.controller.trajectory),
                 wait_for_controller=wait,
+                drives=config.drives,
             )
             summary = node.run(stop, duration=args.duration)
     except CommandError as exc:

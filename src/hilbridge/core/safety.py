@@ -20,8 +20,18 @@ DEGRADED   a position frame rejected, or none for     ``coast`` (model propagati
 SAFE_STOP  no valid position for more than            ``stop``: zero speed, steering held
            ``stale_periods`` periods; an implausible
            position (jump, frozen values); bus-off /
-           interface down; a burst of transport faults
+           interface down; a burst of transport faults;
+           a drive fault (EMCY, fault bit, axis error,
+           heartbeat lost, axis left Operation enabled,
+           power cycle) or drives no longer ready
 =========  =========================================  ==========================================
+
+Drives (when the node has a drive backend, :meth:`SafetyMonitor.require_drives`): INIT waits
+for :meth:`SafetyMonitor.on_drives` to report all axes ready before it tracks. A drive fault
+latches SAFE_STOP: valid positions alone never leave it. Recovery is explicit
+(:meth:`SafetyMonitor.request_recovery`, from a command or the ``drive_recovery = "auto"``
+policy) and rate limited (``drive_recovery_interval`` s after the fault and after the last
+recovery); then the drives must be ready again and ``recover_frames`` valid positions follow.
 
 In no state does the monitor itself produce a wheel value: it only chooses which of the core's
 outputs (all finite and within :class:`~hilbridge.core.params.Limits`) is sent.
@@ -130,6 +140,11 @@ class SafetyParams:
         Commanded body speed (m/s) above which the robot must be seen to move.
     max_transitions : int
         Transitions kept in :attr:`SafetyMonitor.transitions` (oldest dropped first).
+    drive_recovery : {"manual", "auto"}
+        After a drive fault: recover only on request (``"manual"``), or request it by
+        policy once ``drive_recovery_interval`` has passed (``"auto"``).
+    drive_recovery_interval : float
+        Least time (s) from a drive fault, and from the last recovery, to the next recovery.
     """
 
     sensor_period: float = 0.01
@@ -144,6 +159,8 @@ class SafetyParams:
     frozen_frames: int = 20
     moving_speed: float = 0.1
     max_transitions: int = 10_000
+    drive_recovery: str = "manual"
+    drive_recovery_interval: float = 5.0
 
     def __post_init__(self) -> None:
         _check_positive_float("sensor_period", self.sensor_period)
@@ -169,6 +186,11 @@ class SafetyParams:
             raise ParameterError("safety.frozen_frames", "must be 0 (off) or >= 2, got 1")
         _check_positive_float("moving_speed", self.moving_speed)
         _check_positive_int("max_transitions", self.max_transitions, 1)
+        if self.drive_recovery not in ("manual", "auto"):
+            raise ParameterError(
+                "safety.drive_recovery", f"must be manual or auto, got {self.drive_recovery!r}"
+            )
+        _check_positive_float("drive_recovery_interval", self.drive_recovery_interval)
 
 
 class Transition(NamedTuple):
@@ -215,6 +237,13 @@ class SafetyMonitor:
         self._streak = 0  # consecutive valid positions
         self._missed = 0  # whole sensor periods missing at the last evaluation
         self._recent_faults: deque[float] = deque(maxlen=self.params.fault_burst)
+        self.drive_faults: Counter[str] = Counter()
+        self.recoveries = 0
+        self.recoveries_refused = 0
+        self._drives_required = False
+        self._drives_ready = True
+        self._drive_latched = False  # a drive fault holds SAFE_STOP until a recovery
+        self._last_drive_event = -math.inf  # last drive fault or recovery (s)
 
     # -- queries -----------------------------------------------------------------------
     @property
@@ -257,13 +286,76 @@ class SafetyMonitor:
         self._streak = self._streak + 1 if on_time else 1
         self._last_valid = now
         self._missed = 0
+        if self._drives_required and not self._drives_ready:
+            return self.state  # INIT waits for the drives; a SAFE_STOP waits for them too
         if self.state is ControllerState.INIT and self._streak >= p.init_frames:
             self._go(now, ControllerState.TRACKING, "sensor valid")
         elif self.state is ControllerState.DEGRADED:
             self._go(now, ControllerState.TRACKING, "position recovered")
-        elif self.state is ControllerState.SAFE_STOP and self._streak >= p.recover_frames:
+        elif (
+            self.state is ControllerState.SAFE_STOP
+            and self._streak >= p.recover_frames
+            and not self._drive_latched
+        ):
             self._go(now, ControllerState.TRACKING, f"recovered: {self._streak} valid frames")
         return self.state
+
+    # -- drives ------------------------------------------------------------------------
+    def require_drives(self) -> None:
+        """The node has a drive backend: track only while :meth:`on_drives` says ready."""
+        self._drives_required = True
+        self._drives_ready = False
+
+    @property
+    def drive_latched(self) -> bool:
+        """A drive fault holds SAFE_STOP until :meth:`request_recovery`."""
+        return self._drive_latched
+
+    def on_drives(self, now: float, ready: bool) -> ControllerState:
+        """The drives report whether all axes are enabled and following set-points.
+
+        Ready -> not ready while TRACKING or DEGRADED (without a fault reported first) is a
+        drive fault in itself.
+        """
+        if not self._check_time(now):
+            return self.state
+        was, self._drives_ready = self._drives_ready, bool(ready)
+        if was and not ready and self.state in (ControllerState.TRACKING, ControllerState.DEGRADED):
+            self.on_drive_fault(now, "drives not ready")
+        return self.state
+
+    def on_drive_fault(self, now: float, reason: str) -> ControllerState:
+        """A drive fault (``reason`` names the axis and the fault): SAFE_STOP, latched."""
+        self.drive_faults[reason.split(":")[1].strip() if ":" in reason else reason] += 1
+        if not self._check_time(now):
+            return self.state
+        self._drive_latched = True
+        self._last_drive_event = now
+        self._streak = 0
+        if self.state is not ControllerState.SAFE_STOP:
+            self._go(now, ControllerState.SAFE_STOP, f"drive: {reason}")
+        return self.state
+
+    def recovery_due(self, now: float) -> bool:
+        """A recovery request at ``now`` would be granted (latched, interval passed)."""
+        return (
+            self._drive_latched
+            and math.isfinite(now)
+            and now - self._last_drive_event >= self.params.drive_recovery_interval
+        )
+
+    def request_recovery(self, now: float) -> bool:
+        """Explicit recovery from a drive fault; True if granted (the node then restarts
+        its drives). Refused (and counted) before ``drive_recovery_interval`` has passed
+        since the fault or the last recovery, or when there is nothing to recover."""
+        if not self.recovery_due(now):
+            self.recoveries_refused += 1
+            return False
+        self._drive_latched = False
+        self._last_drive_event = now
+        self.recoveries += 1
+        self._drives_ready = False
+        return True
 
     def on_tick(self, now: float) -> ControllerState:
         """Periodic check at ``now`` (s): a late or missing sensor degrades, then stops."""

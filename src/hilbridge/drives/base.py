@@ -36,7 +36,7 @@ __all__ = [
     "twin_class",
 ]
 
-Send = Callable[[can.Message], None]
+Send = Callable[[can.Message], object]
 
 
 @dataclass(frozen=True)
@@ -181,6 +181,7 @@ class DriveTwin(ABC):
         self.config = config
         self.send = send
         self.models = list(models)
+        self._arrived: dict[int, set[str]] = {}
 
     @abstractmethod
     def receive_ids(self) -> frozenset[int]:
@@ -198,6 +199,21 @@ class DriveTwin(ABC):
     def inject(self, fault: str, unit: str, axis: str = "traction", now: float = 0.0) -> None:
         """Inject a fault: ``"emcy"``, ``"fault_bit"``, ``"power_cycle"``, ``"silent"``
         (no heartbeat), ``"slow_sdo"`` / ``"no_sdo"`` (CiA 402), ``"axis_error"`` (ODrive)."""
+
+    def take_setpoints(self) -> list[int]:
+        """Wheels (0..3, FL first) whose two set-points (traction and steering) have both
+        arrived since the wheel was last taken: the wheel's whole command is in."""
+        done = sorted(u for u, axes in self._arrived.items() if len(axes) == 2)
+        for u in done:
+            del self._arrived[u]
+        return done
+
+    def _setpoint_arrived(self, unit: int, kind: str) -> None:
+        self._arrived.setdefault(unit, set()).add(kind)
+
+    @abstractmethod
+    def setpoint(self, unit: int) -> tuple[float, float, bool]:
+        """Wheel ``unit``'s current set-point in wheel units: (speed m/s, angle rad, enabled)."""
 
     def speeds(self) -> list[float]:
         """The four wheel speeds (m/s) of the models."""

@@ -139,6 +139,7 @@ class _Axis:
     statusword: int = 0
     actual: float = math.nan  # raw
     toggle: bool = False
+    last_sent: tuple[int, float] | None = None
     job: Future[None] | None = None
     events: list[tuple[str, Any]] = field(default_factory=list)
 
@@ -179,7 +180,7 @@ class Cia402Drives(Drives):
             )
         )
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cia402-sdo")
-        self._next_hb = -math.inf
+        self._last_hb_sent = -math.inf
         self._now = 0.0
 
     # -- callbacks (run inside notify, on the loop's thread) ---------------------------
@@ -245,9 +246,12 @@ class Cia402Drives(Drives):
     def tick(self, now: float) -> None:
         self._now = now
         cfg = self.config
-        if now >= self._next_hb:
-            # the controller's own heartbeat: what each drive's 0x1016 consumer watches
-            self._next_hb = max(self._next_hb + cfg.master_heartbeat_ms / 1000.0, now)
+        period = cfg.master_heartbeat_ms / 1000.0
+        if not self._last_hb_sent <= now < self._last_hb_sent + period:
+            # the controller's own heartbeat: what each drive's 0x1016 consumer watches (a
+            # clock that steps back, e.g. lockstep time restarting at the first position
+            # frame, sends at once rather than after the gap)
+            self._last_hb_sent = now
             self.network.send_message(0x700 + cfg.master_node_id, bytes([NMT_STATE["operational"]]))
         for ax in self.axes:
             self._tick_axis(ax, now)
@@ -280,7 +284,14 @@ class Cia402Drives(Drives):
         ):
             self._axis_fault(ax, "heartbeat", f"none for {(now - ax.last_hb) * 1e3:.0f} ms")
             return
-        if out.controlword is not None and st.phase is not Phase.READY:
+        # once per controlword and tick time: a lockstep start-up (time held) must not
+        # answer every statusword with another round of frames
+        if (
+            out.controlword is not None
+            and st.phase is not Phase.READY
+            and ax.last_sent != (out.controlword, now)
+        ):
+            ax.last_sent = (out.controlword, now)
             self._send_rpdo(ax, out.controlword, self._hold_target(ax))
 
     def _hold_target(self, ax: _Axis) -> int:
@@ -488,6 +499,7 @@ class _TwinAxis:
     last_bit4: bool = False
     pdo_ready: bool = False
     homed: bool = False
+    tpdo_sent: bool = False
 
 
 class Cia402Twin(DriveTwin):
@@ -525,6 +537,7 @@ class Cia402Twin(DriveTwin):
         self.master_hb = math.nan
         self.consumer_trips = 0
         self._now = 0.0
+        self._last_tick = -math.inf
 
     def _read_cb(self, ax: _TwinAxis) -> Callable[..., int | None]:
         def cb(index: int, subindex: int, od: Any) -> int | None:
@@ -591,6 +604,7 @@ class Cia402Twin(DriveTwin):
             if pdo_ax is not None and pdo_ax.nmt == "operational" and pdo_ax.pdo_ready:
                 self.network.notify(cid, bytearray(data), now)
                 self._on_rpdo(pdo_ax)
+                self._send_tpdo(pdo_ax)  # event-driven answer (transmission type 0xFF)
         return True
 
     def _nmt(self, ax: _TwinAxis, cmd: int, now: float) -> None:
@@ -601,6 +615,7 @@ class Cia402Twin(DriveTwin):
             ax.node.rpdo.read(from_od=False)  # the mapping the controller wrote (SDO server)
             ax.node.tpdo.read(from_od=False)
             ax.pdo_ready = True
+            self._send_tpdo(ax)  # event-driven TPDO on entering OPERATIONAL
         elif cmd == 0x80 and ax.nmt != "initialising":
             ax.nmt = "pre-operational"
         elif cmd == 0x02 and ax.nmt != "initialising":
@@ -618,7 +633,8 @@ class Cia402Twin(DriveTwin):
         ax.node.set_data(0x6040, 0, struct.pack("<H", cw))
         ax.dev.controlword(cw)
         mode = self._u(ax, 0x6060, 0, signed=True) if 0x6060 in ax.node.data_store else 0
-        if ax.kind == "traction" or mode in (MODE_CSP,):
+        self._setpoint_arrived(UNITS.index(ax.unit), ax.kind)
+        if ax.kind == "traction" or mode == MODE_CSP:
             ax.target = target
         elif mode == MODE_PP:
             bit4 = bool(cw & CW.NEW_SET_POINT)
@@ -656,13 +672,25 @@ class Cia402Twin(DriveTwin):
             if ax.kind == "steering" and ax.homed:
                 extra |= SW_BIT12 | SW_TARGET_REACHED
             ax.dev.extra_bits = extra
-            if ax.nmt == "operational" and ax.pdo_ready:
-                self._send_tpdo(ax)
+            if ax.nmt == "operational" and ax.pdo_ready and now > self._last_tick:
+                if not ax.tpdo_sent:
+                    self._send_tpdo(ax)  # the event timer: no RPDO answered this period
+                ax.tpdo_sent = False
             if not ax.silent and ax.nmt != "initialising" and now >= ax.next_hb:
                 period = self._u(ax, 0x1017, 0) / 1000.0
                 if period > 0:
                     ax.next_hb = now + period
                     self.network.send_message(0x700 + ax.cfg.node_id, bytes([NMT_STATE[ax.nmt]]))
+        self._last_tick = max(self._last_tick, now)
+
+    def setpoint(self, unit: int) -> tuple[float, float, bool]:
+        t, s = self.axes[2 * unit], self.axes[2 * unit + 1]
+        m = self.models[unit]
+        speed = t.cfg.scaling.raw_to_speed(t.target) if t.dev.enabled else 0.0
+        angle = s.cfg.scaling.raw_to_angle(s.target) if s.dev.enabled else m.angle
+        if not math.isfinite(angle):
+            angle = m.angle
+        return speed, angle, t.dev.enabled and s.dev.enabled
 
     def _consumer(self, now: float) -> None:
         for ax in self.axes:
@@ -698,6 +726,7 @@ class Cia402Twin(DriveTwin):
         except KeyError:
             return
         tpdo.transmit()
+        ax.tpdo_sent = True
 
     def inject(self, fault: str, unit: str, axis: str = "traction", now: float = 0.0) -> None:
         ax = self.axes[2 * UNITS.index(unit) + (axis == "steering")]

@@ -245,6 +245,7 @@ class OdriveTwin(DriveTwin):
         self._by_node = {a.cfg.node_id: a for a in self.axes}
         self.codec = OdriveCodec(self._by_node)
         self.watchdog_trips = 0
+        self._last_tick = -math.inf
 
     def receive_ids(self) -> frozenset[int]:
         return frozenset(
@@ -266,18 +267,38 @@ class OdriveTwin(DriveTwin):
             want = int(sig["Axis_Requested_State"])
             if want == AXIS_STATE_IDLE or (want == AXIS_STATE_CLOSED_LOOP_CONTROL and not a.error):
                 a.state = want
+            self._heartbeat(a)  # the twin reports a state request at once (no time needed)
         elif f.command == "Clear_Errors":
             a.error = 0
         elif f.command == "Set_Controller_Mode":
             a.control_mode = int(sig["Control_Mode"])
         elif f.command == "Set_Input_Vel" and a.kind == "traction":
             a.input = sig["Input_Vel"]
+            self._setpoint_arrived(UNITS.index(a.unit), a.kind)
         elif f.command == "Set_Input_Pos" and a.kind == "steering":
             a.input = sig["Input_Pos"]
+            self._setpoint_arrived(UNITS.index(a.unit), a.kind)
         elif f.command == "Estop":
             a.error |= 0x02000000  # ODRIVE_ERROR_ESTOP_REQUESTED
             a.state = AXIS_STATE_IDLE
         return True
+
+    def _heartbeat(self, a: _TwinAxis) -> None:
+        if not a.silent:
+            self.send(
+                self.codec.encode(
+                    a.cfg.node_id, "Heartbeat", Axis_Error=a.error, Axis_State=a.state
+                )
+            )
+
+    def setpoint(self, unit: int) -> tuple[float, float, bool]:
+        t, s = self.axes[2 * unit], self.axes[2 * unit + 1]
+        m = self.models[unit]
+        closed_t = t.state == AXIS_STATE_CLOSED_LOOP_CONTROL
+        closed_s = s.state == AXIS_STATE_CLOSED_LOOP_CONTROL
+        speed = t.cfg.scaling.raw_to_speed(t.input) if closed_t else 0.0
+        angle = s.cfg.scaling.raw_to_angle(s.input) if closed_s else m.angle
+        return speed, angle if math.isfinite(angle) else m.angle, closed_t and closed_s
 
     def _apply(self, now: float) -> None:
         for i, m in enumerate(self.models):
@@ -304,6 +325,9 @@ class OdriveTwin(DriveTwin):
                 a.state = AXIS_STATE_IDLE
                 self.watchdog_trips += 1
         self._apply(now)
+        if now <= self._last_tick:
+            return  # time held (a lockstep start-up): feedback once per tick time
+        self._last_tick = now
         hb = self.config.drive_heartbeat_ms / 1000.0
         for i, a in enumerate(self.axes):
             if a.silent:

@@ -27,8 +27,8 @@ from hilbridge.core.params import ParameterError
 
 __all__ = ["AxisScaling", "Mapped", "SpeedUnit", "PositionUnit"]
 
-SpeedUnit = Literal["rpm", "counts/s", "rev/s"]
-PositionUnit = Literal["counts", "rev"]
+SpeedUnit = Literal["auto", "rpm", "counts/s", "rev/s"]
+PositionUnit = Literal["auto", "counts", "rev"]
 
 _INT32 = (-(2**31), 2**31 - 1)
 #: float32's largest finite value: an ODrive float beyond it would be sent as inf
@@ -68,31 +68,31 @@ class AxisScaling:
         +1 or -1: motor positive = wheel forward / steering counter-clockwise (+1).
     wheel_radius : float
         Wheel radius (m), traction only (> 0).
-    speed_unit : {"rpm", "counts/s", "rev/s"}
-        Raw velocity unit (traction). ``rpm`` and ``counts/s`` are integers, ``rev/s`` float.
-    position_unit : {"counts", "rev"}
-        Raw position unit (steering). ``counts`` is an integer, ``rev`` a float.
+    speed_unit : {"auto", "rpm", "counts/s", "rev/s"}
+        Raw velocity unit (traction). ``rpm`` and ``counts/s`` are integers, ``rev/s`` float;
+        ``auto``: the protocol's (CiA 402 rpm, ODrive rev/s), resolved by the drives config
+        (an unresolved ``auto`` maps as rpm).
+    position_unit : {"auto", "counts", "rev"}
+        Raw position unit (steering). ``counts`` is an integer, ``rev`` a float; ``auto``:
+        CiA 402 counts, ODrive rev (an unresolved ``auto`` maps as counts).
     offset : float
         Raw position (in ``position_unit``) of straight ahead (steering).
     angle_min, angle_max : float
         Software limits of the steering angle (rad); commands are clamped to them.
-    prefix : str
-        Field prefix for errors (e.g. ``"drives.FL.steering"``).
     """
 
     gear_ratio: float = 1.0
     counts_per_rev: float = 4096.0
     direction: int = 1
     wheel_radius: float = 0.1
-    speed_unit: SpeedUnit = "rpm"
-    position_unit: PositionUnit = "counts"
+    speed_unit: SpeedUnit = "auto"
+    position_unit: PositionUnit = "auto"
     offset: float = 0.0
     angle_min: float = -1.6
     angle_max: float = 1.6
-    prefix: str = "drives.axis"
 
     def __post_init__(self) -> None:
-        p = self.prefix
+        p = "scaling"
         _num(p, "gear_ratio", self.gear_ratio, positive=True)
         _num(p, "counts_per_rev", self.counts_per_rev, positive=True)
         _num(p, "wheel_radius", self.wheel_radius, positive=True)
@@ -101,13 +101,14 @@ class AxisScaling:
         _num(p, "angle_max", self.angle_max)
         if self.direction not in (1, -1) or isinstance(self.direction, bool):
             raise ParameterError(f"{p}.direction", f"must be 1 or -1, got {self.direction!r}")
-        if self.speed_unit not in ("rpm", "counts/s", "rev/s"):
+        if self.speed_unit not in ("auto", "rpm", "counts/s", "rev/s"):
             raise ParameterError(
-                f"{p}.speed_unit", f"must be rpm, counts/s or rev/s, got {self.speed_unit!r}"
+                f"{p}.speed_unit",
+                f"must be auto, rpm, counts/s or rev/s, got {self.speed_unit!r}",
             )
-        if self.position_unit not in ("counts", "rev"):
+        if self.position_unit not in ("auto", "counts", "rev"):
             raise ParameterError(
-                f"{p}.position_unit", f"must be counts or rev, got {self.position_unit!r}"
+                f"{p}.position_unit", f"must be auto, counts or rev, got {self.position_unit!r}"
             )
         if not self.angle_min < self.angle_max:
             raise ParameterError(
@@ -120,7 +121,7 @@ class AxisScaling:
     def speed_factor(self) -> float:
         """Raw velocity units per m/s of wheel speed, eq. (1) (direction included)."""
         rev_s = self.direction * self.gear_ratio / (_TWO_PI * self.wheel_radius)
-        if self.speed_unit == "rpm":
+        if self.speed_unit in ("rpm", "auto"):
             return 60.0 * rev_s
         if self.speed_unit == "counts/s":
             return self.counts_per_rev * rev_s
@@ -130,7 +131,7 @@ class AxisScaling:
     def position_factor(self) -> float:
         """Raw position units per rad of steering angle, eq. (2) (direction included)."""
         rev = self.direction * self.gear_ratio / _TWO_PI
-        return self.counts_per_rev * rev if self.position_unit == "counts" else rev
+        return self.counts_per_rev * rev if self.position_unit != "rev" else rev
 
     @property
     def speed_is_int(self) -> bool:
@@ -140,7 +141,7 @@ class AxisScaling:
     @property
     def position_is_int(self) -> bool:
         """The raw position is an integer (counts)."""
-        return self.position_unit == "counts"
+        return self.position_unit != "rev"
 
     # -- mapping ---------------------------------------------------------------------
     def speed_to_raw(self, v: float) -> Mapped:
@@ -171,6 +172,8 @@ class AxisScaling:
 
 
 def _saturate(value: float, integer: bool, forced: bool = False) -> Mapped:
+    if math.isinf(value):  # a finite input times a large factor can overflow
+        value = math.copysign(_FLOAT32_MAX * 2, value)
     if integer:
         r = round(value)
         lo, hi = _INT32

@@ -50,6 +50,8 @@ from hilbridge.core.safety import (
     SafetyMonitor,
     SafetyParams,
 )
+from hilbridge.drives.base import Drives, drives_class
+from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
 from hilbridge.timing import LatencyStats, RateLimitedLog
 
@@ -59,6 +61,8 @@ log = logging.getLogger(__name__)
 
 #: Heartbeat period (s) while no position frame has been received yet (INIT).
 _INIT_HEARTBEAT = 0.1
+#: Longest wait (s) between two services of a drive backend (heartbeat, start-up steps).
+_DRIVE_TICK = 0.005
 
 
 @dataclass(frozen=True)
@@ -131,6 +135,12 @@ class ControllerNode:
         Set the bus's receive filters to the IDs the controller consumes
         (:meth:`hilbridge.codec.Codec.can_filters`); default: on SocketCAN only, where the
         kernel then drops every other frame (a babbler's flood).
+    drives : DrivesConfig, optional
+        Real drives (``protocol`` ``"cia402"`` or ``"odrive"``, :mod:`hilbridge.drives`):
+        wheel set-points go through that backend instead of our ``WheelCmd`` frames, its
+        frames are dispatched to it before the codec, its feedback closes the safety loop
+        (a drive fault -> SAFE_STOP and a quick stop of every axis), and the controller
+        does not track until all axes are ready. None or ``"dbc"``: our own frames.
     """
 
     def __init__(
@@ -151,6 +161,7 @@ class ControllerNode:
         backoff: Backoff | None = None,
         clock: Callable[[], float] = time.monotonic,
         rx_filters: bool | None = None,
+        drives: DrivesConfig | None = None,
     ) -> None:
         self.params = params if params is not None else ControllerParams()
         self.period = 1.0 / self.params.rate_hz
@@ -162,9 +173,17 @@ class ControllerNode:
             bus, self.codec, listeners, name="controller", on_fault=self._on_transport_fault
         )
         self.rx_filters = rx_filters
-        self.endpoint.apply_receive_filters("controller", rx_filters)
+        self.drives: Drives | None = None
+        self._drive_ids: frozenset[int] = frozenset()
+        if drives is not None and drives.protocol != "dbc":
+            self.drives = drives_class(drives.protocol)(drives, self.endpoint.send_message)
+            self._drive_ids = self.drives.receive_ids()
+        self.endpoint.apply_receive_filters("controller", rx_filters, self._drive_ids)
         self.core = ControllerCore(self.params)
         self.safety = SafetyMonitor(self.safety_params)
+        if self.drives is not None:
+            self.safety.require_drives()
+        self.drive_frames = 0
         self.plausibility = Plausibility(self.safety_params)
         self.lockstep = lockstep
         self.lockstep_timeout = lockstep_timeout
@@ -211,6 +230,13 @@ class ControllerNode:
     def _now(self) -> float:
         return self._now_ls if self.lockstep else self.clock()
 
+    def _drives_now(self) -> float:
+        """The drives' clock: the safety clock, except that in lockstep it stands at 0
+        until the first position frame (the INIT timer must not age the start-up)."""
+        if self.lockstep and self.k is None:
+            return 0.0
+        return self._now()
+
     def _on_transport_fault(self, reason: str, exc: BaseException) -> None:
         self.safety.on_transport_fault(self._now(), reason)
 
@@ -221,8 +247,40 @@ class ControllerNode:
 
     # ------------------------------------------------------------------ ticks
     def _send_commands(self, out: TickOutput, action: Action) -> None:
+        if self.drives is not None:
+            self.drives.command(self._drives_now(), [(w.speed, w.angle) for w in out.wheels])
+            return
         # = send(WheelCommandFrame(unit, speed, angle, brake=...)) x4, without the frames
         self.endpoint.send_wheels(out.wheels, action is Action.STOP)
+
+    def _service_drives(self) -> None:
+        """Drive start-up and timeouts; their faults and readiness into the safety table."""
+        drives = self.drives
+        if drives is None:
+            return
+        now = self._drives_now()
+        drives.tick(now)
+        faults = drives.poll_faults()
+        for f in faults:
+            self.safety.on_drive_fault(now, str(f))
+        if faults:
+            drives.quick_stop(now)  # every other axis stops along its ramp
+        self.safety.on_drives(now, drives.ready)
+        if self.safety.params.drive_recovery == "auto" and self.safety.recovery_due(now):
+            self.recover_drives()
+
+    def recover_drives(self) -> bool:
+        """Explicit recovery after a drive fault (rate limited by the safety table).
+
+        Returns True if granted: the drives restart their start-up; the controller tracks
+        again once they are ready and ``recover_frames`` valid positions have arrived.
+        """
+        now = self._drives_now()
+        if self.drives is None or not self.safety.request_recovery(now):
+            return False
+        self.drives.recover(now)
+        log.warning("controller: drive recovery requested at %.3f s", now)
+        return True
 
     def _run_core(self, k: int, action: Action, x: float, y: float) -> TickOutput:
         t = k * self.period
@@ -324,7 +382,10 @@ class ControllerNode:
         self.timer_ticks += 1
         if self.k is None:
             # nothing received yet (INIT): advertise ourselves (a lockstep robot waits for
-            # this heartbeat before its first frame), command nothing
+            # this heartbeat before its first frame; with drives, once they are ready),
+            # command nothing
+            if self.drives is not None and not self.drives.ready:
+                return
             self._send_heartbeat()
             self._send_status(None)
             return
@@ -368,6 +429,9 @@ class ControllerNode:
         """
         due = self._timeout()
         wait = due if timeout is None else min(timeout, due)
+        if self.drives is not None:
+            self._service_drives()
+            wait = min(wait, _DRIVE_TICK)  # heartbeats and start-up steps are due
         msg = self.endpoint.recv_message(wait)
         if self.endpoint.down:
             self._recover_bus()
@@ -405,6 +469,12 @@ class ControllerNode:
         """
         if t_rx is None:
             t_rx = time.perf_counter()
+        if msg.arbitration_id in self._drive_ids and self.drives is not None:
+            # a drive's frame: to its backend, never to the codec
+            self.drive_frames += 1
+            self.drives.handle(msg, self._drives_now())
+            self._service_drives()
+            return
         now = self._last_rx_wall = self.clock()
         item = self.codec.decode(msg)
         if isinstance(item, PositionFrame):
@@ -531,6 +601,20 @@ class ControllerNode:
                 for tr in self.safety.transitions[-50:]
             ],
         }
+        if self.drives is not None:
+            out["drives"] = {
+                "protocol": self.drives.name,
+                "ready": self.drives.ready,
+                "frames_rx": self.drive_frames,
+                "faults": [str(f) for f in self.drives.fault_log[-50:]],
+                "fault_counts": dict(self.safety.drive_faults),
+                "recoveries": self.safety.recoveries,
+                "recoveries_refused": self.safety.recoveries_refused,
+                "axes": [
+                    {"axis": a.axis, "ready": a.ready, "value": a.value, "state": a.state}
+                    for a in self.drives.feedback()
+                ],
+            }
         out.update(self.endpoint.counters())
         out.update(s.as_dict())
         if not self.lockstep:

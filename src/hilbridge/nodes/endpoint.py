@@ -150,7 +150,9 @@ class Endpoint:
         self.tx_dropped = 0
         self._warn = RateLimitedLog(log)
 
-    def apply_receive_filters(self, node: str, enable: bool | None = None) -> bool:
+    def apply_receive_filters(
+        self, node: str, enable: bool | None = None, extra_ids: Iterable[int] = ()
+    ) -> bool:
         """Set the bus's receive filters to the IDs ``node`` consumes (:meth:`Codec.can_filters`).
 
         Parameters
@@ -161,6 +163,8 @@ class Endpoint:
             None (default): only on SocketCAN, where the kernel then drops the other frames
             (a flood on a foreign ID never wakes the node); on other buses python-can would
             filter in Python, which only hides frames from the node's logs and counters.
+        extra_ids : iterable of int
+            Exact standard IDs passed too (a drive backend's frames).
 
         Returns
         -------
@@ -171,7 +175,12 @@ class Endpoint:
             enable = str(getattr(self.bus, "channel_info", "")).startswith("socketcan")
         if not enable:
             return False
-        self.bus.set_filters(self.codec.can_filters(node))  # type: ignore[arg-type]
+        filters = self.codec.can_filters(node)
+        blocks = {(f["can_id"], f["can_mask"]) for f in filters}
+        for can_id in sorted(set(extra_ids)):
+            if not any(can_id & mask == block for block, mask in blocks):
+                filters.append({"can_id": can_id, "can_mask": 0x7FF, "extended": False})
+        self.bus.set_filters(filters)  # type: ignore[arg-type]
         return True
 
     @property

@@ -34,6 +34,7 @@ from hilbridge.codec import (
     Codec,
     DriveStatusFrame,
     DriveUnit,
+    Frame,
     HeartbeatFrame,
     PositionFrame,
     Rejection,
@@ -45,6 +46,8 @@ from hilbridge.core.noise import MeasurementNoise
 from hilbridge.core.params import Geometry, NoiseParams
 from hilbridge.core.plant import Unicycle, UnicycleState
 from hilbridge.core.trajectory import Trajectory
+from hilbridge.drives.base import DriveTwin, twin_class
+from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
 from hilbridge.timing import DeadlineTicker, LatencyStats
 
@@ -112,6 +115,10 @@ class RobotNode:
     rx_filters : bool, optional
         Set the bus's receive filters to the IDs the robot consumes (as the controller's
         ``rx_filters``); default: on SocketCAN only.
+    drives : DrivesConfig, optional
+        Emulated real drives (``"cia402"``, ``"odrive"``): the drive units speak that
+        protocol (:class:`hilbridge.drives.base.DriveTwin` over the same drive models)
+        instead of our ``WheelCmd`` / ``DriveStatus`` frames. None or ``"dbc"``: ours.
     """
 
     def __init__(
@@ -132,6 +139,7 @@ class RobotNode:
         wait_for_controller: float = 0.0,
         clock: Callable[[], float] = time.monotonic,
         rx_filters: bool | None = None,
+        drives: DrivesConfig | None = None,
     ) -> None:
         self.robot = robot if robot is not None else RobotParams()
         self.drive_params = drive if drive is not None else DriveParams()
@@ -139,9 +147,15 @@ class RobotNode:
         self.geometry = geometry if geometry is not None else Geometry()
         self.codec = codec if codec is not None else Codec()
         self.endpoint = Endpoint(bus, self.codec, listeners, name="robot")
-        self.endpoint.apply_receive_filters("robot", rx_filters)
         self.period = self.robot.sensor_period
         self.drives = [DriveUnitModel(self.drive_params, self.period) for _ in _UNITS]
+        self.twin: DriveTwin | None = None
+        self._twin_ids: frozenset[int] = frozenset()
+        if drives is not None and drives.protocol != "dbc":
+            self.twin = twin_class(drives.protocol)(drives, self.endpoint.send_message, self.drives)
+            self._twin_ids = self.twin.receive_ids()
+        self.endpoint.apply_receive_filters("robot", rx_filters, self._twin_ids)
+        self.drive_frames = 0
         self.plant = Unicycle()
         self.noise = MeasurementNoise(self.noise_params)
         self.pose = UnicycleState(self.robot.x0, self.robot.y0, self.robot.beta0)
@@ -257,7 +271,9 @@ class RobotNode:
             self.endpoint.send(PositionFrame(x_m, y_m, quality=POSITION_QUALITY_INVALID))
         else:
             self.endpoint.send(PositionFrame(x_m, y_m))
-        if self.k % self._status_every == 0:
+        if self.twin is not None:
+            self.twin.tick(t)  # the drives' own feedback, heartbeats and watchdogs
+        elif self.k % self._status_every == 0:
             for unit, d in zip(_UNITS, self.drives, strict=True):
                 st = d.state
                 self.endpoint.send(
@@ -277,11 +293,31 @@ class RobotNode:
         return self.t + min(max(elapsed, 0.0), self.period)
 
     def _recv(self, timeout: float) -> object:
-        item = self.endpoint.recv(timeout)
+        if self.twin is None:
+            item = self.endpoint.recv(timeout)
+        else:
+            msg = self.endpoint.recv_message(timeout)
+            item = None if msg is None else self._dispatch(msg)
         if self.endpoint.down:
             # interface down: do not spin; the drive watchdogs stop the wheels meanwhile
             time.sleep(min(timeout, 0.01))
         return item
+
+    def _dispatch(self, msg: can.Message) -> Frame | Rejection | None:
+        """A drive's frame to the twin (its set-points become pending commands), else decode."""
+        twin = self.twin
+        if twin is None or msg.arbitration_id not in self._twin_ids:
+            return self.codec.decode(msg)
+        self.drive_frames += 1
+        now = self._sim_now()
+        twin.handle(msg, now)
+        for unit in twin.take_setpoints():
+            speed, angle, enable = twin.setpoint(unit)
+            cmd = WheelCommandFrame(_UNITS[unit], speed, angle, enable)
+            self.commands_rx += 1
+            self._pending.append((now, len(self._pending), cmd))
+            self._answered.add(unit)
+        return None
 
     def _handle(self, item: object) -> None:
         if isinstance(item, WheelCommandFrame):
@@ -296,6 +332,11 @@ class RobotNode:
     def _wait_controller(self, stop: threading.Event) -> None:
         deadline = time.monotonic() + self.wait_for_controller
         while not self.controller_seen and not stop.is_set():
+            if self.twin is not None:
+                # the drives boot, are configured and enabled while the robot waits
+                self.twin.tick(self.t)
+                self._pending.clear()
+                self._answered.clear()
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 log.warning(
@@ -303,7 +344,7 @@ class RobotNode:
                     self.wait_for_controller,
                 )
                 return
-            item = self._recv(min(remaining, 0.1))
+            item = self._recv(min(remaining, 0.1 if self.twin is None else 0.005))
             if not isinstance(item, WheelCommandFrame):  # stale commands are not answers
                 self._handle(item)
 
@@ -446,6 +487,12 @@ class RobotNode:
             out["rms_ss"] = math.sqrt(self._ss_sum / n) if n else math.nan
             out["max_ss"] = self._ss_max if n else math.nan
             out["rms_meas_ss"] = math.sqrt(self._ss_meas_sum / n) if n else math.nan
+        if self.twin is not None:
+            out["drives"] = {
+                "protocol": self.twin.name,
+                "frames_rx": self.drive_frames,
+                "speeds": self.twin.speeds(),
+            }
         out.update(self.endpoint.counters())
         if not self.lockstep:
             out.update(self.publish_lateness.summary().as_dict("deadline"))

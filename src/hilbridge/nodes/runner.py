@@ -26,12 +26,16 @@ from hilbridge.core.metrics import max_ss, rms_ss
 from hilbridge.core.params import ControllerParams, NoiseParams
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
+from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.endpoint import Listener
 from hilbridge.nodes.robot import RobotNode
 from hilbridge.transport import describe, open_bus, resolve_bus_kwargs
 
 __all__ = ["RunConfig", "RunResult", "run_in_process", "tracking_metrics"]
+
+#: Longest wall-clock wait (s) of the robot for a controller whose drives start up.
+DRIVES_START_TIMEOUT = 30.0
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +60,11 @@ class RunConfig:
         Start of the steady-state window of the metrics (s).
     budget : float, optional
         Controller tick budget (s).
+    drives : DrivesConfig, optional
+        Drive protocol of both nodes (the controller's backend, the robot's twin); None or
+        ``"dbc"``: our own frames. With real drives the robot waits (up to
+        ``DRIVES_START_TIMEOUT`` wall s) for the controller, which advertises itself once all
+        axes are ready, so that both time bases start at the first position frame.
     """
 
     controller: ControllerParams = field(default_factory=ControllerParams)
@@ -68,6 +77,7 @@ class RunConfig:
     bus: dict[str, Any] = field(default_factory=dict)
     t_ss: float = 10.0
     budget: float | None = None
+    drives: DrivesConfig | None = None
 
 
 @dataclass
@@ -162,6 +172,7 @@ def run_in_process(
             f"({cfg.robot.sensor_rate_hz}): the controller runs on every position frame"
         )
     safety = cfg.safety if cfg.safety is not None else SafetyParams(sensor_period=period)
+    with_drives = cfg.drives is not None and cfg.drives.protocol != "dbc"
     counter = _BitCounter()
     buses: list[can.BusABC] = []
     try:
@@ -180,6 +191,7 @@ def run_in_process(
             budget=cfg.budget,
             record=True,
             brake_on_exit=False,  # the robot has finished: nothing left to stop
+            drives=cfg.drives,
         )
         robot = RobotNode(
             r_bus,
@@ -191,6 +203,8 @@ def run_in_process(
             listeners=[counter, *listeners],
             lockstep=cfg.lockstep,
             record=True,
+            drives=cfg.drives,
+            wait_for_controller=DRIVES_START_TIMEOUT if with_drives else 0.0,
         )
         errors: list[BaseException] = []
 
@@ -260,7 +274,11 @@ def run_in_process(
         "sim_s": sim_s,
         "wall_per_sim": wall / sim_s if sim_s > 0 else math.nan,
         "transitions": csum["transitions"],
+        "drives": cfg.drives.protocol if cfg.drives is not None else "dbc",
     }
+    if "drives" in csum:
+        summary["drive_faults"] = csum["drives"]["faults"]
+        summary["drives_ready"] = csum["drives"]["ready"]
     if not cfg.lockstep:
         summary["sensor_deadline_p99_ms"] = rsum.get("deadline_p99_ms")
         summary["arrival_jitter_p99_ms"] = csum.get("arrival_jitter_p99_ms")
