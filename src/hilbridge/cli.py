@@ -22,6 +22,7 @@ COMMANDS = (
     "controller",
     "robot",
     "busload",
+    "idplan",
     "replay",
     "rerun",
     "report",

@@ -126,7 +126,15 @@ def load_run_config(args: argparse.Namespace) -> Config:
         value = getattr(args, flag, None)
         if value is not None:
             dotted[key] = value
-    return config_from_args(args, **dotted)
+    config = config_from_args(args, **dotted)
+    if config.drives.protocol != "dbc":
+        # the ID plan is checked at load: an overlap (IdPlanError, a ValueError) names
+        # both users of the ID
+        from hilbridge.codec import Codec
+        from hilbridge.drives.plan import check_plan
+
+        check_plan(config.drives, Codec())
+    return config
 
 
 def check_options(args: argparse.Namespace) -> str | None:
