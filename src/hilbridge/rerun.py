@@ -54,6 +54,8 @@ from hilbridge.codec import (
 from hilbridge.config import Config, ConfigError, from_mapping
 from hilbridge.core.params import ControllerParams
 from hilbridge.core.safety import SafetyParams
+from hilbridge.drives.base import Drives, drives_class
+from hilbridge.drives.config import DrivesConfig
 from hilbridge.logs import dbc_sha256
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.sdnotify import SystemdNotifier
@@ -92,12 +94,19 @@ class RerunSetup:
         The safety monitor's time base: sensor time (lockstep) or the frames' timestamps.
     source : str
         Where the parameters came from (``"sidecar"``, ``"defaults"``, a file name).
+    drives : DrivesConfig, optional
+        The recorded run's drives (``[drives]``): with ``cia402`` / ``odrive`` the re-run
+        controller has that backend, fed the recorded drive frames, and its set-point
+        frames are compared; the recorded start-up (SDO, NMT) is not re-run: the backend
+        takes the axes as started (:meth:`hilbridge.drives.base.Drives.assume_ready`), and
+        the controller's frames before the first position frame are not compared.
     """
 
     params: ControllerParams
     safety: SafetyParams
     lockstep: bool
     source: str
+    drives: DrivesConfig | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,6 +251,7 @@ def setup_from_sidecar(sidecar: dict[str, Any] | None) -> RerunSetup:
         config.safety,
         lockstep=bool(lockstep),
         source="sidecar" if table is not None else "defaults",
+        drives=config.drives if config.drives.protocol != "dbc" else None,
     )
 
 
@@ -280,28 +290,40 @@ def _sidecar_table(sidecar: dict[str, Any], key: str) -> dict[str, Any]:
 # --------------------------------------------------------------------------- view
 
 
-def _controller_ids(codec: Codec) -> tuple[frozenset[int], frozenset[int]]:
-    """(command ids, every id the controller sends)."""
-    commands = frozenset(codec.COMMAND_IDS.values())
-    sent = commands | {codec.CONTROLLER_STATUS_ID, codec.HEARTBEAT_IDS[NODE_CONTROLLER]}
-    return commands, frozenset(sent)
+def _controller_ids(
+    codec: Codec, drives: Drives | None = None
+) -> tuple[frozenset[int], frozenset[int]]:
+    """(command ids, every id the controller sends); with ``drives``, the backend's."""
+    sent = {codec.CONTROLLER_STATUS_ID, codec.HEARTBEAT_IDS[NODE_CONTROLLER]}
+    if drives is None:
+        commands = frozenset(codec.COMMAND_IDS.values())
+    else:
+        commands = frozenset(drives.setpoint_ids())
+        sent |= drives.sent_ids()
+    return commands, frozenset(sent | commands)
 
 
 def controller_view(
-    messages: Sequence[can.Message], codec: Codec
+    messages: Sequence[can.Message], codec: Codec, drives: Drives | None = None
 ) -> list[tuple[int, can.Message, bool]]:
     """The frames of the controller's view, in log order, as ``(index, msg, is_command)``.
 
     Inputs (frames the controller receives) and the controller's command frames, each once
-    (:func:`single_view`); its status and heartbeat frames are left out.
+    (:func:`single_view`); its status and heartbeat frames are left out. With ``drives``
+    the commands are the backend's set-point frames, and the controller's frames before
+    the first position frame (the drives' start-up) are left out too.
     """
-    commands, sent = _controller_ids(codec)
+    commands, sent = _controller_ids(codec, drives)
     view: list[tuple[int, can.Message, bool]] = []
-    for i, m in single_view(messages, codec):
+    started = drives is None
+    for i, m in single_view(messages, codec, sent):
         fid = m.arbitration_id
+        if fid == codec.POSITION_ID:
+            started = True
         if m.is_error_frame or fid not in sent:
-            view.append((i, m, False))
-        elif fid in commands:
+            if started:
+                view.append((i, m, False))
+        elif fid in commands and started:
             view.append((i, m, True))
     return view
 
@@ -310,7 +332,9 @@ def controller_view(
 TWIN_WINDOW = 64
 
 
-def single_view(messages: Sequence[can.Message], codec: Codec) -> list[tuple[int, can.Message]]:
+def single_view(
+    messages: Sequence[can.Message], codec: Codec, sent: frozenset[int] | None = None
+) -> list[tuple[int, can.Message]]:
     """Every frame once, in log order, as ``(index, msg)``.
 
     A log written on both ends holds each frame twice: sent by one node, received by the
@@ -319,7 +343,8 @@ def single_view(messages: Sequence[can.Message], codec: Codec) -> list[tuple[int
     sent one for what the controller sends, the received one for everything else. A frame
     without a twin is kept whatever its direction.
     """
-    _, sent = _controller_ids(codec)
+    if sent is None:
+        _, sent = _controller_ids(codec)
     # (id, payload, flags) -> positions of not yet paired frames, per direction
     pending: dict[tuple[Any, ...], dict[bool, deque[int]]] = {}
     order: deque[tuple[int, tuple[Any, ...], bool]] = deque()  # to forget old frames
@@ -422,7 +447,11 @@ def rerun(
     codec = Codec(dbc_path)
     check_dbc(sidecar, codec)
     decoder = Codec(codec.dbc_path)  # decodes payloads for the report, counters reset each time
-    view = controller_view(messages, codec)
+    ids_of = None
+    if setup.drives is not None:
+        ids_of = drives_class(setup.drives.protocol)(setup.drives, lambda msg: None)
+        ids_of.close()
+    view = controller_view(messages, codec, ids_of)
     pos_id = codec.POSITION_ID
     n_pos = sum(1 for _, m, is_cmd in view if not is_cmd and m.arbitration_id == pos_id)
     if n_pos == 0:
@@ -451,8 +480,14 @@ def rerun(
             notifier=SystemdNotifier(None),  # offline: never tell systemd anything
             clock=clock,
             budget=math.inf,  # wall-clock latency means nothing offline: no overrun warnings
+            drives=setup.drives,
         )
-        return _rerun(node, view, clock, sent, decoder, tick_times)
+        try:
+            node.assume_drives_ready()
+            return _rerun(node, view, clock, sent, decoder, tick_times)
+        finally:
+            if node.drives is not None:
+                node.drives.close()
     finally:
         bus.shutdown()
 
@@ -470,7 +505,11 @@ def _rerun(
     pos_id = codec.POSITION_ID
     names = {fid: f"WheelCmd_{u.name}" for u, fid in codec.COMMAND_IDS.items()}
     unit_of = {fid: u for u, fid in codec.COMMAND_IDS.items()}
-    commands, _ = _controller_ids(codec)
+    if node.drives is not None:
+        setpoints = node.drives.setpoint_ids()
+        names = {fid: name for fid, (_, name) in setpoints.items()}
+        unit_of = {fid: DriveUnit(w) for fid, (w, _) in setpoints.items()}
+    commands, _ = _controller_ids(codec, node.drives)
     # produced, not yet matched: (tick, t, message)
     queue: deque[tuple[int, float, can.Message]] = deque()
     res = RerunResult()
@@ -513,7 +552,7 @@ def _rerun(
     wall0 = time.perf_counter()
     # the node's exit (ControllerNode.run with brake_on_exit): one last group of brake
     # commands after everything it received; a command group found there is that, not a tick
-    n_units = len(codec.COMMAND_IDS)
+    n_units = len(commands)
     last_input = max((p for p, (_, _, is_cmd) in enumerate(view) if not is_cmd), default=-1)
     n_commands_left = sum(1 for _, _, is_cmd in view if is_cmd)
     for p, (index, msg, is_cmd) in enumerate(view):

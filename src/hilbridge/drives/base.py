@@ -137,6 +137,18 @@ class Drives(ABC):
         """Explicit recovery: restart the start-up of every axis not ready (never implicit)."""
 
     @abstractmethod
+    def setpoint_ids(self) -> dict[int, tuple[int, str]]:
+        """IDs of the set-point frames :meth:`command` sends: ``{id: (wheel 0..3, name)}``."""
+
+    @abstractmethod
+    def sent_ids(self) -> frozenset[int]:
+        """Every ID this backend sends (set-points, NMT, SDO requests, heartbeat)."""
+
+    @abstractmethod
+    def assume_ready(self, now: float) -> None:
+        """Replay: take every axis as started (the recorded start-up is not re-run)."""
+
+    @abstractmethod
     def id_uses(self) -> list[IdUse]:
         """Every CAN ID this backend's devices use (for :func:`hilbridge.idplan.check`)."""
 

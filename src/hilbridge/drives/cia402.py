@@ -361,26 +361,28 @@ class Cia402Drives(Drives):
             if ax.startup.params.homing:
                 write(0x6098, 0, cfg.homing_method)
         write(0x6060, 0, mode)
-        target = "Target velocity" if ax.kind == "traction" else "Target position"
-        actual = "Velocity actual value" if ax.kind == "traction" else "Position actual value"
         try:
-            rpdo, tpdo = node.rpdo[1], node.tpdo[1]
-            rpdo.clear()
-            rpdo.add_variable("Controlword")
-            rpdo.add_variable(target)
-            rpdo.cob_id = 0x200 + n
-            rpdo.trans_type = 1 if cfg.cyclic else 0xFF
-            rpdo.enabled = True
-            rpdo.save()
-            tpdo.clear()
-            tpdo.add_variable("Statusword")
-            tpdo.add_variable(actual)
-            tpdo.cob_id = 0x180 + n
-            tpdo.trans_type = 1 if cfg.cyclic else 0xFF
-            tpdo.enabled = True
-            tpdo.save()
+            self._map_pdos(ax)
+            node.rpdo[1].save()
+            node.tpdo[1].save()
         except (SdoAbortedError, SdoCommunicationError) as exc:
             raise _JobError(f"node {n}: PDO mapping: {exc}") from None
+
+    def _map_pdos(self, ax: _Axis) -> None:
+        """RPDO1 = controlword + target, TPDO1 = statusword + actual value (local maps)."""
+        n, cyclic = ax.cfg.node_id, self.config.cyclic
+        target = "Target velocity" if ax.kind == "traction" else "Target position"
+        actual = "Velocity actual value" if ax.kind == "traction" else "Position actual value"
+        for pdo, first, second, base in (
+            (ax.node.rpdo[1], "Controlword", target, 0x200),
+            (ax.node.tpdo[1], "Statusword", actual, 0x180),
+        ):
+            pdo.clear()
+            pdo.add_variable(first)
+            pdo.add_variable(second)
+            pdo.cob_id = base + n
+            pdo.trans_type = 1 if cyclic else 0xFF
+            pdo.enabled = True
 
     # -- set-points --------------------------------------------------------------------
     def command(self, now: float, wheels: Sequence[tuple[float, float]]) -> None:
@@ -432,6 +434,27 @@ class Cia402Drives(Drives):
                 ax.failed = ax.stopped = ax.running = False
                 ax.last_hb = math.nan
                 ax.startup.restart()
+
+    def setpoint_ids(self) -> dict[int, tuple[int, str]]:
+        return {
+            0x200 + ax.cfg.node_id: (i // 2, f"RPDO1 node {ax.cfg.node_id}")
+            for i, ax in enumerate(self.axes)
+        }
+
+    def sent_ids(self) -> frozenset[int]:
+        ids = {0x000, 0x080, 0x700 + self.config.master_node_id}
+        for ax in self.axes:
+            ids |= {0x200 + ax.cfg.node_id, 0x600 + ax.cfg.node_id}
+        return frozenset(ids)
+
+    def assume_ready(self, now: float) -> None:
+        for ax in self.axes:
+            self._map_pdos(ax)  # the mapping the job writes, without the SDO transfers
+            ax.node.tpdo[1].subscribe()
+            ax.startup.phase = Phase.READY
+            ax.running, ax.failed, ax.stopped = True, False, False
+            ax.last_hb = now
+            ax.statusword = 0x0237
 
     def id_uses(self) -> list[IdUse]:
         out = canopen_network_ids()

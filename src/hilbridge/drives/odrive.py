@@ -184,6 +184,25 @@ class OdriveDrives(Drives):
             if a.phase in ("failed", "stopped"):
                 a.phase = "init"
 
+    def setpoint_ids(self) -> dict[int, tuple[int, str]]:
+        out = {}
+        for i, a in enumerate(self.axes):
+            cmd, name = (
+                (0x00D, "Set_Input_Vel") if a.kind == "traction" else (0x00C, "Set_Input_Pos")
+            )
+            out[a.cfg.node_id << 5 | cmd] = (i // 2, f"Node{a.cfg.node_id}_{name}")
+        return out
+
+    def sent_ids(self) -> frozenset[int]:
+        return frozenset(
+            a.cfg.node_id << 5 | c for a in self.axes for c in (0x007, 0x00B, 0x00C, 0x00D, 0x018)
+        )
+
+    def assume_ready(self, now: float) -> None:
+        for a in self.axes:
+            a.phase, a.last_hb, a.seen_hb = "ready", now, True
+            a.state = AXIS_STATE_CLOSED_LOOP_CONTROL
+
     def id_uses(self) -> list[IdUse]:
         out: list[IdUse] = []
         for a in self.axes:

@@ -269,6 +269,12 @@ class ControllerNode:
         if self.safety.params.drive_recovery == "auto" and self.safety.recovery_due(now):
             self.recover_drives()
 
+    def assume_drives_ready(self) -> None:
+        """Replay (``hilbridge rerun``): the recorded run's drives started; take them as ready."""
+        if self.drives is not None:
+            self.drives.assume_ready(self._drives_now())
+            self.safety.on_drives(self._drives_now(), True)
+
     def recover_drives(self) -> bool:
         """Explicit recovery after a drive fault (rate limited by the safety table).
 
