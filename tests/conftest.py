@@ -11,8 +11,14 @@ from pathlib import Path
 
 import can
 import pytest
+from hypothesis import settings
 
 from hilbridge.transport import open_bus
+
+# `pytest --hypothesis-profile=mutation` (the mutation run, pyproject [tool.mutmut]): the
+# same examples every run and no deadline, so a verdict depends on the mutant alone, not on
+# a loaded machine or the mutation tool's overhead
+settings.register_profile("mutation", deadline=None, derandomize=True, database=None)
 
 
 def vcan_available(channel: str = "vcan0") -> bool:

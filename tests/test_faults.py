@@ -404,6 +404,7 @@ def test_load_script_toml_and_json(tmp_path) -> None:  # type: ignore[no-untyped
 
 def test_rejection_type_is_codec_rejection() -> None:
     out, _, _ = run_positions([FaultRule("bitflip", p=1.0)], n=3)
+    assert len(out) == 3  # all() of nothing would pass
     assert all(isinstance(r, Rejection) and r.reason == "crc" for r in out)
 
 

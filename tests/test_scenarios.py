@@ -98,6 +98,23 @@ def test_judge_fails_a_slow_monitor(base: object) -> None:
     assert any("stopped after" in f for f in r.failures)
 
 
+def test_judge_fails_missed_detections(base: object) -> None:
+    """The "everything injected was detected" criterion can fail (issue 16, item 9).
+
+    The controller sees every skipped counter (lost frames); a judge told to look for CRC
+    rejections instead finds none of them, and must fail the scenario on that alone.
+    """
+    scn = replace(short("skipped_counter"), detect=("crc",))
+    r = run_scenario(scn, CFG, base)
+    assert r.injected > 0 and r.detected == 0
+    assert r.failures == [f"detected 0 of {r.injected}"]
+    assert not r.passed
+    # the same run judged on the right evidence passes
+    assert r.details["lost_frames"] == r.injected
+    lenient = run_scenario(replace(scn, require_all_detected=False), CFG, base)
+    assert lenient.passed and lenient.detected == 0
+
+
 def test_deterministic(base: object) -> None:
     a = run_scenario(short("skipped_counter"), CFG, base).as_dict()
     b = run_scenario(short("skipped_counter"), CFG, base).as_dict()

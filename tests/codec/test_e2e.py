@@ -186,9 +186,12 @@ def test_cantools_crc_path_detects_bit_flips(monkeypatch: pytest.MonkeyPatch) ->
 
 
 def test_fast_crc_path_is_byte_identical_to_cantools(monkeypatch: pytest.MonkeyPatch) -> None:
+    # skip only when fastcrc really is missing; installed, the codec must use it: a fast path
+    # that disagrees with cantools falls back silently (bytes right, ~60x slower), and that
+    # is a failure here, not a skip
+    pytest.importorskip("fastcrc.crc8", reason="fastcrc not installed: only the cantools path")
     fast = Codec()
-    if fast.crc_backend != "fastcrc":
-        pytest.skip("fastcrc not installed: only the cantools CRC path exists here")
+    assert fast.crc_backend == "fastcrc"
     slow = cantools_only_codec(monkeypatch)
     frames = [PositionFrame(k * 1.37 - 500, 31.0 - k * 0.29, k % 16) for k in range(40)]
     frames += [
@@ -197,3 +200,17 @@ def test_fast_crc_path_is_byte_identical_to_cantools(monkeypatch: pytest.MonkeyP
     ]
     for f in frames:
         assert fast.encode(f).message.data == slow.encode(f).message.data
+
+
+def test_a_fast_crc_that_disagrees_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The start-up check: a fastcrc giving other CRCs than cantools is replaced by cantools."""
+    import hilbridge.codec as codec_module
+
+    reference = cantools_only_codec(monkeypatch)
+    monkeypatch.setattr(codec_module, "_fast_crc8", lambda data: 0x5A)  # wrong for most
+    tx, rx = Codec(), Codec()
+    assert tx.crc_backend == "cantools"
+    frame = PositionFrame(3.0, -1.0, 1)
+    msg = tx.encode(frame).message
+    assert msg.data == reference.encode(frame).message.data
+    assert rx.decode(msg) == PositionFrame(3.0, -1.0, 1, 0, 0)

@@ -73,6 +73,13 @@ def test_exact_discretisation_beats_forward_euler() -> None:
     assert exact["rms_ss"] < 0.002
     assert euler["rms_ss"] > 5 * exact["rms_ss"]  # ~15 mm vs < 1 mm (docs/reproduction.md)
     assert euler["est_rms_ss"] > 0.005 > exact["est_rms_ss"]
+    # the documented figures (docs/reproduction.md, "Observer: errata and discretisation",
+    # prefilter none), to their printed precision: Euler 14.7 mm / 0.0135, exact 0.8 mm /
+    # 0.0006. (A wrong sign of Euler's l' term gives 20.1 mm; exact has no l' term.)
+    assert euler["rms_ss"] == pytest.approx(0.0147, abs=0.05e-3)
+    assert euler["est_rms_ss"] == pytest.approx(0.0135, abs=0.05e-3)
+    assert exact["rms_ss"] == pytest.approx(0.0008, abs=0.05e-3)
+    assert exact["est_rms_ss"] == pytest.approx(0.0006, abs=0.05e-3)
 
 
 def test_arc_displacement_matches_rk4_plant() -> None:

@@ -31,6 +31,17 @@ def test_noise_free_smc_100hz_within_5_mm() -> None:
     assert m["max_ss"] <= 0.02
 
 
+# docs/reproduction.md, main table (100 Hz, motion prefilter, seed 0): true rms, true max (mm)
+DOCUMENTED = {
+    ("slow", "smc"): (271.8, 311.0),
+    ("slow", "dfl"): (271.2, 309.2),
+    ("slow", "pid"): (273.1, 343.5),
+    ("fast", "smc"): (23.1, 31.9),
+    ("fast", "dfl"): (17.4, 23.9),
+    ("fast", "pid"): (63.3, 111.2),
+}
+
+
 @pytest.mark.parametrize("controller", ["smc", "dfl", "pid"])
 @pytest.mark.parametrize("noise", ["slow", "fast"])
 def test_noisy_cases_stay_bounded(controller: str, noise: str) -> None:
@@ -38,6 +49,11 @@ def test_noisy_cases_stay_bounded(controller: str, noise: str) -> None:
     m = summary(res)
     assert m["max_ss"] < 0.6
     assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.v))
+    # and they reproduce the documented figures, to their printed 0.1 mm (a deterministic
+    # run: no bound wide enough to hide a wrong gain, sign or filter)
+    rms_mm, max_mm = DOCUMENTED[(noise, controller)]
+    assert m["rms_ss"] * 1e3 == pytest.approx(rms_mm, abs=0.1)
+    assert m["max_ss"] * 1e3 == pytest.approx(max_mm, abs=0.1)
 
 
 def test_slow_noise_is_a_bias_true_error_of_its_order() -> None:

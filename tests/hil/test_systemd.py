@@ -122,7 +122,9 @@ def test_realtime_drop_in() -> None:
 
 
 def test_units_run_existing_commands() -> None:
-    for path in UNITS.glob("*.service"):
+    services = sorted(UNITS.glob("*.service"))
+    assert len(services) >= 2, services  # a loop over no unit would check nothing
+    for path in services:
         for line in _parse(path)["Service"].get("ExecStart", []):
             words = line.split()
             if words[0].endswith("/hilbridge"):

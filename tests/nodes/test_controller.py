@@ -187,10 +187,12 @@ def test_bad_frames_are_counted_not_fatal(make_bus: Callable[[], can.BusABC]) ->
     ):
         rogue.send(msg)
     commands = []
+    replies = []
     for _ in range(6):
         assert node.poll(timeout=1.0)
     while (reply := rogue.recv(0.05)) is not None:
         item = rogue_codec.decode(reply)
+        replies.append(item)
         if isinstance(item, WheelCommandFrame):
             commands.append(item)
     assert node.endpoint.rejected == 5
@@ -198,6 +200,8 @@ def test_bad_frames_are_counted_not_fatal(make_bus: Callable[[], can.BusABC]) ->
     assert node.position_rejected == 2  # the corrupt one and the short one
     assert len(commands) == 4 and all(math.isfinite(c.speed) for c in commands)
     assert not any(isinstance(c, Rejection) for c in commands)
+    # every frame the controller sent decodes (commands holds only frames, by construction)
+    assert len(replies) >= 4 and not any(isinstance(r, Rejection) for r in replies)
 
 
 def test_listener_sees_tx_and_rx(make_bus: Callable[[], can.BusABC]) -> None:
