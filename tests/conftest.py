@@ -33,7 +33,46 @@ def vcan_available(channel: str = "vcan0") -> bool:
     return True
 
 
+#: mutmut's names for its own phases (MUTANT_UNDER_TEST); any other value names a mutant
+_MUTMUT_PHASES = {"", "stats", "fail", "list_all_tests", "mutant_generation"}
+
+
+def _mutation_test_paths(mutant: str) -> tuple[str, ...] | None:
+    """The test paths of ``[tool.hilbridge.mutation.tests]`` for the module of ``mutant``.
+
+    A mutmut mutant is named ``<module>.x_<function>__mutmut_<n>`` (``xǁClassǁmethod`` for
+    a method); the longest configured module that is it or contains it wins. None: no entry.
+    """
+    import re
+    import tomllib
+
+    match = re.match(r"^(.*?)\.x(?:_|\u01c1)", mutant)
+    if match is None:
+        return None
+    module = match.group(1)
+    root = Path(__file__).resolve().parents[1]
+    table = tomllib.loads((root / "pyproject.toml").read_text())
+    tests = table.get("tool", {}).get("hilbridge", {}).get("mutation", {}).get("tests", {})
+    keys = [k for k in tests if module == k or module.startswith(k + ".")]
+    return tuple(tests[max(keys, key=len)]) if keys else None
+
+
+def _deselect_for_mutant(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """While mutmut runs a mutant, keep only the tests configured for its module."""
+    mutant = os.environ.get("MUTANT_UNDER_TEST", "")
+    if mutant in _MUTMUT_PHASES:
+        return
+    paths = _mutation_test_paths(mutant)
+    if paths is None:
+        return
+    keep = [i for i in items if i.nodeid.split("::")[0].startswith(paths)]
+    if len(keep) < len(items):
+        config.hook.pytest_deselected(items=[i for i in items if i not in keep])
+        items[:] = keep
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    _deselect_for_mutant(config, items)
     if vcan_available():
         return
     skip = pytest.mark.skip(

@@ -1,0 +1,143 @@
+"""Mutation testing of the safety-critical modules, module by module (issue 16).
+
+    nice -n 10 .venv/bin/python tools/mutation.py               # every module, then the table
+    nice -n 10 .venv/bin/python tools/mutation.py hilbridge.core.safety   # one module
+    .venv/bin/python tools/mutation.py --report                 # the table of the last runs
+
+Runs ``mutmut run "<module>.*"`` (configured in pyproject.toml: ``[tool.mutmut]`` and, per
+module, the tests that may kill its mutants in ``[tool.hilbridge.mutation.tests]``) for each
+module of that table, records how long each took, and prints per module: mutants killed
+(a test failed, or the mutant hung: timeout), survived, not covered by any selected test,
+the score ``killed / (total - skipped)`` and the survivors' names (``mutmut show NAME`` shows
+one, ``mutmut apply NAME`` writes it to the tree to debug). Mutants listed as equivalent are
+not generated at all: ``do_not_mutate_patterns`` in ``[tool.mutmut]``, each with its reason.
+
+Exit status 1 if a module scores below ``--min-score`` (default 90 %). Not in CI: a full
+run takes tens of minutes on two cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+MUTANTS = ROOT / "mutants"
+TIMES = MUTANTS / "hilbridge-mutation-times.json"
+
+#: mutmut's exit codes of a mutant run (mutmut.stats.status_by_exit_code), by our category
+KILLED = {1, 3, 36, 37, -24, 24, 152, 255, -11, -9}  # failed, hung (timeout), crashed
+SURVIVED = {0}
+NO_TESTS = {5, 33}
+SKIPPED = {34}
+
+
+def modules() -> list[str]:
+    table = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    return list(table["tool"]["hilbridge"]["mutation"]["tests"])
+
+
+def module_of(mutant: str, names: list[str]) -> str | None:
+    """The configured module a mutant name belongs to (longest match)."""
+    base = mutant.split(".x_")[0].split(".x\u01c1")[0]
+    keys = [m for m in names if base == m or base.startswith(m + ".")]
+    return max(keys, key=len) if keys else None
+
+
+def results(names: list[str]) -> dict[str, dict[str, int | None]]:
+    """mutant name -> exit code, per configured module, from mutmut's .meta files."""
+    out: dict[str, dict[str, int | None]] = {m: {} for m in names}
+    for meta in sorted(MUTANTS.glob("src/**/*.py.meta")):
+        codes = json.loads(meta.read_text())["exit_code_by_key"]
+        for mutant, code in codes.items():
+            module = module_of(mutant, names)
+            if module is not None:
+                out[module][mutant] = code
+    return out
+
+
+def run(module: str, max_children: int) -> tuple[float, int]:
+    """``mutmut run "<module>.*"``; wall time (s) and exit status."""
+    cmd = [str(Path(sys.executable).with_name("mutmut")), "run"]
+    cmd += ["--max-children", str(max_children), f"{module}.*"]
+    print(f"+ {' '.join(cmd)}", flush=True)
+    t0 = time.monotonic()
+    rc = subprocess.call(cmd, cwd=ROOT, stdout=subprocess.DEVNULL)
+    return time.monotonic() - t0, rc
+
+
+def table(names: list[str], times: dict[str, Any]) -> str:
+    """The score table (markdown), with each module's last run time and load average."""
+    lines = [
+        "| module | killed | survived | no tests | not run | total | score | run (s) | load |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for module, codes in results(names).items():
+        values = list(codes.values())
+        killed = sum(1 for c in values if c in KILLED)
+        survived = sum(1 for c in values if c in SURVIVED)
+        no_tests = sum(1 for c in values if c in NO_TESTS)
+        skipped = sum(1 for c in values if c in SKIPPED)
+        not_run = sum(1 for c in values if c is None)
+        other = len(values) - killed - survived - no_tests - skipped - not_run
+        counted = len(values) - skipped - not_run
+        score = f"{100 * killed / counted:.1f} %" if counted else "-"
+        t = times.get(module, {})
+        wall = f"{t['wall_s']:.0f}" if "wall_s" in t else "-"
+        extra = f" ({other} suspicious)" if other else ""
+        lines.append(
+            f"| {module} | {killed} | {survived}{extra} | {no_tests} | {not_run} | "
+            f"{len(values) - skipped} | {score} | {wall} | {t.get('loadavg', '-')} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("modules", nargs="*", help="modules to run (default: all configured)")
+    parser.add_argument("--report", action="store_true", help="only print the last results")
+    parser.add_argument("--max-children", type=int, default=2, help="parallel mutants")
+    parser.add_argument("--min-score", type=float, default=90.0, help="percent per module")
+    args = parser.parse_args(argv)
+    names = modules()
+    unknown = [m for m in args.modules if m not in names]
+    if unknown:
+        parser.error(f"not in [tool.hilbridge.mutation.tests]: {', '.join(unknown)}")
+    times: dict[str, Any] = json.loads(TIMES.read_text()) if TIMES.exists() else {}
+    if not args.report:
+        for module in args.modules or names:
+            wall, rc = run(module, args.max_children)
+            with open("/proc/loadavg") as f:
+                load = " ".join(f.read().split()[:3])
+            times[module] = {"wall_s": round(wall, 1), "rc": rc, "loadavg": load}
+            MUTANTS.mkdir(exist_ok=True)
+            TIMES.write_text(json.dumps(times, indent=2))
+            if rc != 0:
+                print(f"mutmut failed for {module} (exit {rc})", file=sys.stderr)
+    print(table(names, times))
+    low = []
+    for module, codes in results(names).items():
+        counted = [c for c in codes.values() if c is not None and c not in SKIPPED]
+        killed = sum(1 for c in counted if c in KILLED)
+        if counted and 100 * killed / len(counted) < args.min_score:
+            low.append(module)
+        survivors = sorted(m for m, c in codes.items() if c in SURVIVED | NO_TESTS)
+        if survivors:
+            print(f"\n{module}: {len(survivors)} not killed")
+            for name in survivors:
+                print(f"  {name}")
+    if low:
+        print(f"\nbelow {args.min_score:g} %: {', '.join(low)}")
+    return 1 if low else 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONHASHSEED", "0")
+    sys.exit(main())
