@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 from hilbridge.core.drive import DriveParams, RobotParams
+from hilbridge.core.model_error import ModelError
 from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError
 from hilbridge.core.safety import SafetyParams
 from hilbridge.drives.config import DrivesConfig
@@ -213,6 +214,10 @@ class Config:
         Virtual robot: initial pose, integration substeps, sensor rate.
     noise : NoiseParams
         Measurement noise added by the virtual robot's localisation sensor.
+    model_error : ModelError
+        What the virtual robot (and the offline sim of ``hilbridge sweep``) does that the
+        controller's model does not: per-wheel drive, radius and steering errors, slip,
+        sensor latency and rate error. All zero by default.
     bus : BusParams
         CAN bus the nodes open.
     timing : TimingParams
@@ -227,6 +232,7 @@ class Config:
     drive: DriveParams = field(default_factory=DriveParams)
     robot: RobotParams = field(default_factory=RobotParams)
     noise: NoiseParams = field(default_factory=NoiseParams)
+    model_error: ModelError = field(default_factory=ModelError)
     bus: BusParams = field(default_factory=BusParams)
     timing: TimingParams = field(default_factory=TimingParams)
     drives: DrivesConfig = field(default_factory=DrivesConfig)

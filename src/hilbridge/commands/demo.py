@@ -395,6 +395,7 @@ def run(args: argparse.Namespace) -> int:
         drive=config.drive,
         robot=config.robot,
         noise=config.noise,
+        model_error=config.model_error,
         duration=duration,
         lockstep=mode == "lockstep",
         bus=bus,

@@ -97,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
                 reference=make_trajectory(config.controller.trajectory),
                 wait_for_controller=wait,
                 drives=config.drives,
+                model_error=config.model_error,
             )
             summary = node.run(stop, duration=args.duration)
     except CommandError as exc:

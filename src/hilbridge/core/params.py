@@ -10,6 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from hilbridge.core.drive import DriveParams
+    from hilbridge.core.model_error import ModelError
 
 __all__ = [
     "ParameterError",
@@ -466,6 +471,13 @@ class SimParams:
         instead of the commanded ``(v, omega)``.
     t_ss : float
         Start of the steady-state window for the metrics (s).
+    drive : DriveParams or None
+        None: the commanded body twist moves the body (the paper's plant). Else the body
+        moves on four drive units with these parameters, as the virtual robot's does
+        (:class:`~hilbridge.core.plant.WheeledPlant`).
+    model_error : ModelError
+        Plant model error (:mod:`hilbridge.core.model_error`); any non-zero field also puts
+        the body on its wheels (ideal drives when ``drive`` is None).
     """
 
     duration: float = 30.0
@@ -477,8 +489,12 @@ class SimParams:
     t_ss: float = 10.0
     controller: ControllerParams = field(default_factory=ControllerParams)
     noise: NoiseParams = field(default_factory=NoiseParams)
+    drive: DriveParams | None = None
+    model_error: ModelError = field(default_factory=lambda: _model_error_type()())
 
     def __post_init__(self) -> None:
+        from hilbridge.core.drive import DriveParams
+
         _positive("sim", "duration", self.duration)
         for name in ("x0", "y0", "beta0"):
             _finite("sim", name, getattr(self, name))
@@ -494,5 +510,16 @@ class SimParams:
             )
         if not isinstance(self.noise, NoiseParams):
             raise ParameterError("sim.noise", f"must be NoiseParams, got {self.noise!r}")
+        if self.drive is not None and not isinstance(self.drive, DriveParams):
+            raise ParameterError("sim.drive", f"must be DriveParams or None, got {self.drive!r}")
+        if not isinstance(self.model_error, _model_error_type()):
+            raise ParameterError("sim.model_error", f"must be ModelError, got {self.model_error!r}")
         if self.duration * self.controller.rate_hz > 10_000_000:
             raise ParameterError("sim.duration", "too many samples (duration * rate_hz > 1e7)")
+
+
+def _model_error_type() -> type[ModelError]:
+    # model_error.py builds on this module's checks: import it when first needed
+    from hilbridge.core.model_error import ModelError
+
+    return ModelError

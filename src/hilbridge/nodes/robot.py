@@ -1,9 +1,11 @@
 """The virtual robot node: four drive units, the body, and the localisation sensor.
 
-Event loop around the pure models (no numerics here): :class:`hilbridge.core.drive.DriveUnitModel`
-per wheel, :func:`hilbridge.core.kinematics.body_twist_from_wheels` and the RK4 unicycle
-:class:`hilbridge.core.plant.Unicycle` for the body, :class:`hilbridge.core.noise.MeasurementNoise`
-for the sensor. Simulated time ``t = k * period`` advances one sensor period per cycle:
+Event loop around the pure models (no numerics here): :class:`hilbridge.core.plant.WheeledPlant`
+for the drive units, the body and the model error (the same plant as the offline
+simulator's), :class:`hilbridge.core.noise.MeasurementNoise` for the sensor. Simulated time
+``t = k * period`` advances one sensor period per cycle (the true period: with a
+``model_error.sensor_rate_error`` it differs from the nominal ``1 / sensor_rate_hz`` that
+the controller counts):
 
 1. integrate ``[t_{k-1}, t_k]`` in ``substeps`` fine steps; each received command is applied
    from the first fine step at or after its (simulated) arrival time;
@@ -40,11 +42,11 @@ from hilbridge.codec import (
     Rejection,
     WheelCommandFrame,
 )
-from hilbridge.core.drive import DriveParams, DriveUnitModel, RobotParams
-from hilbridge.core.kinematics import body_twist_from_wheels
+from hilbridge.core.drive import DriveParams, RobotParams
+from hilbridge.core.model_error import ModelError
 from hilbridge.core.noise import MeasurementNoise
 from hilbridge.core.params import Geometry, NoiseParams
-from hilbridge.core.plant import Unicycle, UnicycleState
+from hilbridge.core.plant import UnicycleState, WheeledPlant
 from hilbridge.core.trajectory import Trajectory
 from hilbridge.drives.base import DriveTwin, twin_class
 from hilbridge.drives.config import DrivesConfig
@@ -88,6 +90,8 @@ class RobotNode:
         Sensor noise case and seed.
     geometry : Geometry
         Wheel positions.
+    model_error : ModelError, optional
+        Plant model error (default: none).
     codec : Codec, optional
         This node's codec.
     listeners : iterable of callables
@@ -140,6 +144,7 @@ class RobotNode:
         clock: Callable[[], float] = time.monotonic,
         rx_filters: bool | None = None,
         drives: DrivesConfig | None = None,
+        model_error: ModelError | None = None,
     ) -> None:
         self.robot = robot if robot is not None else RobotParams()
         self.drive_params = drive if drive is not None else DriveParams()
@@ -147,8 +152,18 @@ class RobotNode:
         self.geometry = geometry if geometry is not None else Geometry()
         self.codec = codec if codec is not None else Codec()
         self.endpoint = Endpoint(bus, self.codec, listeners, name="robot")
-        self.period = self.robot.sensor_period
-        self.drives = [DriveUnitModel(self.drive_params, self.period) for _ in _UNITS]
+        self.model_error = model_error if model_error is not None else ModelError()
+        #: the period the controller counts per frame (s); ``period`` is the true one
+        self.nominal_period = self.robot.sensor_period
+        self.period = self.model_error.sensor_period(self.nominal_period)
+        self.plant = WheeledPlant(
+            self.drive_params,
+            self.model_error,
+            self.geometry,
+            UnicycleState(self.robot.x0, self.robot.y0, self.robot.beta0),
+            self.period,
+        )
+        self.drives = self.plant.drives
         self.twin: DriveTwin | None = None
         self._twin_ids: frozenset[int] = frozenset()
         if drives is not None and drives.protocol != "dbc":
@@ -156,9 +171,7 @@ class RobotNode:
             self._twin_ids = self.twin.receive_ids()
         self.endpoint.apply_receive_filters("robot", rx_filters, self._twin_ids)
         self.drive_frames = 0
-        self.plant = Unicycle()
         self.noise = MeasurementNoise(self.noise_params)
-        self.pose = UnicycleState(self.robot.x0, self.robot.y0, self.robot.beta0)
         self.lockstep = lockstep
         self.lockstep_timeout = lockstep_timeout
         self.record = record
@@ -199,6 +212,11 @@ class RobotNode:
         return self.k * self.period
 
     @property
+    def pose(self) -> UnicycleState:
+        """True pose of the body now."""
+        return self.plant.pose
+
+    @property
     def watchdog_trips(self) -> int:
         """Watchdog trips summed over the four drive units."""
         return sum(d.trips for d in self.drives)
@@ -212,20 +230,14 @@ class RobotNode:
         pending = sorted(self._pending, key=lambda c: c[0])
         self._pending = []
         i = 0
-        geometry = self.geometry
-        drives = self.drives
+        advance = self.plant.advance
         for j in range(n):
             t = t0 + j * h
             while i < len(pending) and pending[i][0] <= t + 0.5 * h:
                 _, _, cmd = pending[i]
                 self._apply(t, cmd)
                 i += 1
-            for d in drives:
-                d.advance(t, h)
-            v, omega = body_twist_from_wheels(
-                [d.speed for d in drives], [d.angle for d in drives], geometry
-            )
-            self.pose = self.plant.step(self.pose, v, omega, h, 1)
+            advance(t, h)
         for _, _, cmd in pending[i:]:
             self._apply(t0 + self.period, cmd)
         self.k += 1
@@ -241,8 +253,9 @@ class RobotNode:
     def _publish(self) -> None:
         t = self.t
         x, y, beta = self.pose
-        n_x, n_y = self.noise.sample(t, x, y)
-        x_m, y_m = x + n_x, y + n_y
+        x_s, y_s = self.plant.sensed(t)  # where the robot was, latency ago
+        n_x, n_y = self.noise.sample(t, x_s, y_s)
+        x_m, y_m = x_s + n_x, y_s + n_y
         if self.record:
             self.samples.append(
                 RobotSample(
@@ -257,8 +270,9 @@ class RobotNode:
                     tuple(d.watchdog for d in self.drives),  # type: ignore[arg-type]
                 )
             )
-        if self.reference is not None and t >= self.t_ss - 1e-9:
-            r = self.reference.ref(t)
+        t_ctrl = self.k * self.nominal_period  # the controller's time of this frame
+        if self.reference is not None and t_ctrl >= self.t_ss - 1e-9:
+            r = self.reference.ref(t_ctrl)
             e = math.hypot(x - r.x, y - r.y)
             self._ss_n += 1
             self._ss_sum += e * e
@@ -436,7 +450,8 @@ class RobotNode:
         if duration is None or duration == math.inf:
             n_end = None  # until stop
         elif math.isfinite(duration):
-            n_end = math.floor(duration / self.period + 1e-9) + 1
+            # as many frames as the controller counts in duration (its nominal period)
+            n_end = math.floor(duration / self.nominal_period + 1e-9) + 1
         else:
             raise ValueError(f"duration: must be a number of seconds or None, got {duration}")
         stop = stop if stop is not None else threading.Event()

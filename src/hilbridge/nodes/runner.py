@@ -23,6 +23,7 @@ import numpy as np
 from hilbridge.codec import Codec
 from hilbridge.core.drive import DriveParams, RobotParams
 from hilbridge.core.metrics import max_ss, rms_ss
+from hilbridge.core.model_error import ModelError
 from hilbridge.core.params import ControllerParams, NoiseParams
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
@@ -48,6 +49,8 @@ class RunConfig:
     ----------
     controller, safety, drive, robot, noise
         Parameters of the two nodes (``safety`` default: sensor period of the robot).
+    model_error : ModelError
+        The virtual robot's plant model error (default: none).
     duration : float
         Simulated time (s); sample ``k`` runs from 0 to ``floor(duration * rate)``, like
         ``hilbridge sim``.
@@ -72,6 +75,7 @@ class RunConfig:
     drive: DriveParams = field(default_factory=DriveParams)
     robot: RobotParams = field(default_factory=RobotParams)
     noise: NoiseParams = field(default_factory=NoiseParams)
+    model_error: ModelError = field(default_factory=ModelError)
     duration: float = 30.0
     lockstep: bool = True
     bus: dict[str, Any] = field(default_factory=dict)
@@ -101,7 +105,7 @@ def tracking_metrics(
     if not robot.samples:
         return {"rms_ss": math.nan, "max_ss": math.nan, "rms_meas_ss": math.nan}
     traj = make_trajectory(controller.trajectory)
-    t = np.array([s.t for s in robot.samples])
+    t = np.arange(len(robot.samples)) * (1.0 / controller.rate_hz)  # controller time
     truth = np.array([(s.x, s.y) for s in robot.samples])
     meas = np.array([(s.x_meas, s.y_meas) for s in robot.samples])
     ref = np.array([tuple(traj.ref(float(tk))[:2]) for tk in t])
@@ -205,6 +209,7 @@ def run_in_process(
             record=True,
             drives=cfg.drives,
             wait_for_controller=DRIVES_START_TIMEOUT if with_drives else 0.0,
+            model_error=cfg.model_error,
         )
         errors: list[BaseException] = []
 
