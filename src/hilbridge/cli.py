@@ -29,6 +29,7 @@ COMMANDS = (
     "scenarios",
     "faults",
     "bench",
+    "sweep",
     "config",
 )
 

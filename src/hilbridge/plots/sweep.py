@@ -1,0 +1,101 @@
+"""Figures of a sweep report (:mod:`hilbridge.sweep.report`): one per swept parameter.
+
+Left: the per-controller distribution of the true steady-state error at each level (box
+plots, log scale). Right: the sensitivity, median and p10-p90 band against the level.
+matplotlib is imported inside the functions (``Figure`` API, no pyplot, no GUI backend).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from hilbridge.sweep.report import KeyStudy
+
+__all__ = ["plot_key_study"]
+
+_COLORS = {"smc": "tab:blue", "dfl": "tab:orange", "pid": "tab:green"}
+
+
+def _figure(w: float, h: float) -> Any:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(w, h), dpi=80, layout="constrained")
+
+
+def plot_key_study(study: KeyStudy, path: Path) -> Path:
+    """Write the distribution + sensitivity figure of one swept key to ``path`` (PNG)."""
+    from hilbridge.sweep.report import label_of, level_of
+
+    fig = _figure(10.0, 3.6)
+    ax_box, ax_sens = fig.subplots(1, 2)
+    ctrls = study.controllers
+    n_lv = len(study.levels)
+    width = 0.8 / max(1, len(ctrls))
+    for j, ctrl in enumerate(ctrls):
+        data, pos = [], []
+        for i in range(n_lv):
+            cell = study.cells.get(i, {}).get(ctrl)
+            if cell is None:
+                continue
+            v = cell.values("rms_ss") * 1000.0
+            v = v[np.isfinite(v) & (v > 0)]
+            if v.size:
+                data.append(v)
+                pos.append(i + (j - (len(ctrls) - 1) / 2) * width)
+        if not data:
+            continue
+        color = _COLORS.get(ctrl, "0.5")
+        bp = ax_box.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True)
+        for box in bp["boxes"]:
+            box.set(facecolor=color, alpha=0.5, edgecolor=color)
+        for part in ("whiskers", "caps", "medians"):
+            for line in bp[part]:
+                line.set(color=color)
+        for flier in bp["fliers"]:
+            flier.set(markeredgecolor=color, markersize=3)
+        ax_box.plot([], [], color=color, lw=6, alpha=0.5, label=ctrl.upper())
+    labels = [label_of(v) for v in study.levels]
+    ax_box.set_xticks(range(n_lv), labels, rotation=15 if n_lv > 3 else 0, fontsize=8)
+    ax_box.set_yscale("log")
+    ax_box.set_ylabel("rms_ss, true (mm)")
+    ax_box.set_title(f"{study.key}: error distribution per controller", fontsize=9)
+    ax_box.legend(fontsize=8)
+
+    numeric = study.numeric
+    xs = [level_of(v) for v in study.levels] if numeric else list(range(n_lv))
+    for ctrl in ctrls:
+        x, med, lo, hi = [], [], [], []
+        for i in range(n_lv):
+            cell = study.cells.get(i, {}).get(ctrl)
+            if cell is None:
+                continue
+            v = cell.values("rms_ss") * 1000.0
+            v = v[np.isfinite(v)]
+            if not v.size:
+                continue
+            x.append(xs[i])
+            med.append(np.median(v))
+            lo.append(np.percentile(v, 10))
+            hi.append(np.percentile(v, 90))
+        if not x:
+            continue
+        order = np.argsort(x)
+        xa = np.asarray(x)[order]
+        color = _COLORS.get(ctrl, "0.5")
+        ax_sens.plot(xa, np.asarray(med)[order], "o-", color=color, label=ctrl.upper())
+        ax_sens.fill_between(
+            xa, np.asarray(lo)[order], np.asarray(hi)[order], color=color, alpha=0.15
+        )
+    if not numeric:
+        ax_sens.set_xticks(range(n_lv), labels, fontsize=8)
+    ax_sens.set_yscale("log")
+    ax_sens.set_xlabel(f"{study.key} (level)" if numeric else study.key)
+    ax_sens.set_ylabel("rms_ss median, p10-p90 (mm)")
+    ax_sens.set_title("sensitivity", fontsize=9)
+    ax_sens.legend(fontsize=8)
+    fig.savefig(path)
+    return path

@@ -1,0 +1,284 @@
+"""Sweep results a person can read: ``summary.md`` and one figure per swept parameter.
+
+The spec says which rows belong to which grid block and at which level of each swept key
+(a row two blocks share, such as the zero-error baseline, counts in both), so the report
+is built from the spec and the results together. For every swept key of every block:
+
+* a table per level and controller of the true steady-state error (median, p10-p90,
+  max), time to converge and saturation;
+* where SMC and DFL both ran, the sliding term's effect paired by seed (the same robot
+  and noise): the median of ``rms_ss(smc) - rms_ss(dfl)`` and the share of seeds where
+  SMC is better;
+* a figure: the per-controller distribution of the error at each level (box plot) and
+  the sensitivity (median and p10-p90 against the level).
+
+Blocks that vary several keys besides the controller (a gain grid) also get the best
+grid points. Figures are drawn by :mod:`hilbridge.plots.sweep` (matplotlib, lazily).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hilbridge.sweep.spec import Dist, SweepSpec
+
+__all__ = ["write_report", "level_of", "label_of", "KeyStudy", "study_tables"]
+
+CONTROLLER_KEY = "controller.controller"
+_ORDER = {"smc": 0, "dfl": 1, "pid": 2}
+
+
+def level_of(value: Any) -> float:
+    """A swept value as one number: a distribution's spread, an array's largest |entry|."""
+    if isinstance(value, Dist):
+        return value.level
+    if isinstance(value, list | tuple):
+        nums = [abs(float(v)) for v in value if isinstance(v, int | float)]
+        return max(nums) if nums else math.nan
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return math.nan
+    return float(value)
+
+
+def label_of(value: Any) -> str:
+    """A swept value as text (``uniform(-0.01, 0.01) x4``, ``0.05``, ``fast``)."""
+    if isinstance(value, Dist):
+        return value.label
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+@dataclass
+class Cell:
+    """The rows of one (level, controller)."""
+
+    rows: list[dict[str, Any]]
+
+    def values(self, name: str) -> np.ndarray:
+        return np.array([_num(r.get(name)) for r in self.rows], dtype=float)
+
+
+@dataclass
+class KeyStudy:
+    """One swept key of one block: its levels, and per level the rows by controller."""
+
+    block: int
+    key: str
+    levels: list[Any]
+    cells: dict[int, dict[str, Cell]]  # level index -> controller -> cell
+    others: list[str]  # the block's other swept keys (marginalised over)
+
+    @property
+    def controllers(self) -> list[str]:
+        names = {c for by_c in self.cells.values() for c in by_c}
+        return sorted(names, key=lambda c: (_ORDER.get(c, 9), c))
+
+    @property
+    def numeric(self) -> bool:
+        return all(math.isfinite(level_of(v)) for v in self.levels)
+
+
+def _num(v: Any) -> float:
+    if isinstance(v, bool):
+        return float(v)
+    if isinstance(v, int | float):
+        return float(v)
+    return math.nan
+
+
+def study_tables(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[KeyStudy]:
+    """Group the results by block, swept key, level and controller."""
+    by_id = {str(r["row_id"]): r for r in rows}
+    out: list[KeyStudy] = []
+    for b, (block, brows) in enumerate(zip(spec.blocks, spec.block_rows(), strict=True)):
+        keys = [k for k in block if k != CONTROLLER_KEY]
+        if not keys and not spec.random:
+            keys = list(block)  # only controllers (or nothing) swept: compare them
+        for key in [*keys, *spec.random]:
+            levels = list(block[key]) if key in block else [spec.random[key]]
+            canon = [json.dumps(_plain(v), sort_keys=True) for v in levels]
+            cells: dict[int, dict[str, Cell]] = defaultdict(dict)
+            for row in brows:
+                result = by_id.get(row.row_id)
+                if result is None:
+                    continue
+                v = row.values.get(key, spec.random.get(key))
+                i = canon.index(json.dumps(_plain(v), sort_keys=True))
+                ctrl = str(result.get(CONTROLLER_KEY, "?"))
+                cells[i].setdefault(ctrl, Cell([])).rows.append(result)
+            others = [k for k in block if k not in (key, CONTROLLER_KEY)]
+            out.append(KeyStudy(b, key, levels, dict(cells), others))
+    return out
+
+
+def _plain(v: Any) -> Any:
+    return v.plain() if isinstance(v, Dist) else v
+
+
+def _mm(x: float) -> str:
+    return "-" if not math.isfinite(x) else f"{x * 1000:.1f}"
+
+
+def _pct(a: np.ndarray, q: float) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.percentile(a, q)) if a.size else math.nan
+
+
+def _paired(study: KeyStudy, i: int) -> tuple[float, float, int] | None:
+    """SMC - DFL rms_ss paired by seed at level ``i``: (median diff, share SMC better, n)."""
+    by_c = study.cells.get(i, {})
+    if "smc" not in by_c or "dfl" not in by_c:
+        return None
+
+    def by_seed(cell: Cell) -> dict[tuple[Any, ...], float]:
+        return {
+            (r.get("seed"), *(r.get(k) for k in study.others)): _num(r.get("rms_ss"))
+            for r in cell.rows
+        }
+
+    smc, dfl = by_seed(by_c["smc"]), by_seed(by_c["dfl"])
+    common = [k for k in smc if k in dfl and math.isfinite(smc[k]) and math.isfinite(dfl[k])]
+    if not common:
+        return None
+    d = np.array([smc[k] - dfl[k] for k in common])
+    return float(np.median(d)), float(np.mean(d < 0)), len(common)
+
+
+def _slug(key: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", key).strip("_")
+
+
+def _key_section(study: KeyStudy, figure: str | None) -> list[str]:
+    lines = [f"### `{study.key}`" + (f" (block {study.block})" if study.others else "")]
+    if study.others:
+        lines.append(f"Marginalised over {', '.join(f'`{k}`' for k in study.others)}.")
+    lines += [
+        "",
+        "| level | controller | n | rms_ss median (mm) | p10-p90 (mm) | max_ss max (mm) "
+        "| t_converge median (s) | not converged | saturated ticks (median) | errors |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for i, level in enumerate(study.levels):
+        for ctrl in study.controllers:
+            cell = study.cells.get(i, {}).get(ctrl)
+            if cell is None:
+                continue
+            rms = cell.values("rms_ss")
+            tc = cell.values("t_converge")
+            sat = cell.values("saturated_ticks")
+            errors = sum(1 for r in cell.rows if r.get("error"))
+            lines.append(
+                f"| {label_of(level)} | {ctrl} | {len(cell.rows)} | {_mm(_pct(rms, 50))} "
+                f"| {_mm(_pct(rms, 10))}-{_mm(_pct(rms, 90))} "
+                f"| {_mm(_pct(cell.values('max_ss'), 100))} "
+                f"| {_fmt(_pct(tc, 50))} | {int(np.sum(~np.isfinite(tc)))} "
+                f"| {_fmt(_pct(sat, 50), '.0f')} | {errors} |"
+            )
+    pairs = [(label_of(lv), _paired(study, i)) for i, lv in enumerate(study.levels)]
+    if any(p is not None for _, p in pairs):
+        lines += [
+            "",
+            "Sliding term, paired by seed (same robot, same noise): SMC - DFL.",
+            "",
+            "| level | median rms_ss(SMC) - rms_ss(DFL) (mm) | SMC better | pairs |",
+            "|---|---:|---:|---:|",
+        ]
+        for label, p in pairs:
+            if p is not None:
+                lines.append(f"| {label} | {p[0] * 1000:+.2f} | {p[1] * 100:.0f} % | {p[2]} |")
+    if figure:
+        lines += ["", f"![{study.key}]({figure})"]
+    return [*lines, ""]
+
+
+def _fmt(x: float, spec: str = ".2f") -> str:
+    return "-" if not math.isfinite(x) else format(x, spec)
+
+
+def _best_points(spec: SweepSpec, rows: Sequence[dict[str, Any]], b: int) -> list[str]:
+    block = spec.blocks[b]
+    keys = [k for k in block if k != CONTROLLER_KEY]
+    if len(keys) < 2:
+        return []
+    by_id = {str(r["row_id"]): r for r in rows}
+    groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    labels: dict[str, str] = {}
+    for row in spec.block_rows()[b]:
+        result = by_id.get(row.row_id)
+        if result is None:
+            continue
+        ctrl = str(result.get(CONTROLLER_KEY, "?"))
+        point = ", ".join(f"{k.rsplit('.', 1)[-1]}={label_of(row.values[k])}" for k in keys)
+        g = f"{ctrl}: {point}"
+        groups[g].append(result)
+        labels[g] = point
+    ranked = []
+    for g, rs in groups.items():
+        rms = np.array([_num(r.get("rms_ss")) for r in rs])
+        ranked.append((_pct(rms, 50), _pct(rms, 90), g, len(rs)))
+    ranked.sort(key=lambda x: (math.inf if not math.isfinite(x[0]) else x[0], x[2]))
+    lines = [
+        f"### Best grid points of block {b} (by median rms_ss)",
+        "",
+        "| rank | controller: grid point | n | rms_ss median (mm) | p90 (mm) |",
+        "|---:|---|---:|---:|---:|",
+    ]
+    for rank, (med, p90, g, n) in enumerate(ranked[:10], 1):
+        lines.append(f"| {rank} | {g} | {n} | {_mm(med)} | {_mm(p90)} |")
+    return [*lines, ""]
+
+
+def write_report(
+    spec: SweepSpec, rows: Sequence[dict[str, Any]], out_dir: Path, *, figures: bool = True
+) -> list[Path]:
+    """Write ``summary.md`` and the figures to ``out_dir``; return the files written."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    studies = study_tables(spec, rows)
+    files: list[Path] = []
+    n_err = sum(1 for r in rows if r.get("error"))
+    lines = [
+        f"# Sweep report: {Path(spec.source).name}",
+        "",
+        f"Mode {spec.mode}, {spec.duration:g} s per run, steady state t >= {spec.t_ss:g} s, "
+        f"{len(spec.seeds)} seeds, convergence band {spec.converge_tol * 1000:g} mm. "
+        f"{len(rows)} rows ({n_err} with errors). Errors are true position errors against "
+        "the reference at the controller's sample times.",
+        "",
+    ]
+    if spec.sets:
+        fixed = ", ".join(f"`{k} = {json.dumps(v)}`" for k, v in spec.sets.items())
+        lines += [f"Fixed: {fixed}.", ""]
+    seen: set[str] = set()
+    for study in studies:
+        figure = None
+        if figures and any(study.cells.values()):
+            name = f"{_slug(study.key)}" + (f"_b{study.block}" if study.others else "")
+            if name in seen:
+                name = f"{name}_b{study.block}"
+            seen.add(name)
+            from hilbridge.plots.sweep import plot_key_study
+
+            path = out_dir / f"{name}.png"
+            plot_key_study(study, path)
+            files.append(path)
+            figure = path.name
+        lines += _key_section(study, figure)
+    for b in range(len(spec.blocks)):
+        lines += _best_points(spec, rows, b)
+    summary = out_dir / "summary.md"
+    summary.write_text("\n".join(lines), encoding="utf-8")
+    files.append(summary)
+    return files
