@@ -232,3 +232,15 @@ def test_validation_error_names_the_row() -> None:
     with pytest.raises(SpecError) as exc:
         spec_of('[grid]\n"controller.controller" = ["smc"]\n"drive.accel_max" = [1.0, 0.0]\n')
     assert "drive.accel_max" in str(exc.value) and "drive.accel_max=0.0" in str(exc.value)
+
+
+def test_row_identity_ignores_values_at_their_default() -> None:
+    from hilbridge.config import Config, apply_overrides
+    from hilbridge.sweep.spec import row_identity
+
+    settings = {"mode": "sim", "duration": 30.0}
+    base = row_identity(settings, Config())
+    # setting a value to its default is the same run; any other value is another run
+    assert row_identity(settings, apply_overrides(Config(), **{"drive.tau_speed": 0.05})) == base
+    assert row_identity(settings, apply_overrides(Config(), **{"drive.tau_speed": 0.1})) != base
+    assert row_identity({**settings, "duration": 20.0}, Config()) != base

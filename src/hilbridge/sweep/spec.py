@@ -33,9 +33,10 @@ of a random spread). A draw depends only on ``random_seed``, the key and the row
 on the grid point: every controller meets the same robots (common random numbers), and the
 rows do not depend on scheduling.
 
-A row's identity (``row_id``) is a hash of its complete effective configuration and run
-settings, so re-running a spec skips the rows already in the results, and an extended spec
-runs only its new rows.
+A row's identity (``row_id``) is a hash of its run settings and of every configuration
+value off its default (:func:`row_identity`), so re-running a spec skips the rows already
+in the results, an extended spec runs only its new rows, and two blocks that reach the same
+configuration (a zero-error baseline) share one run.
 """
 
 from __future__ import annotations
@@ -57,7 +58,16 @@ import numpy as np
 
 from hilbridge.config import Config, ConfigError, apply_overrides, load_config, to_mapping
 
-__all__ = ["Dist", "Row", "SweepSpec", "SpecError", "load_spec", "parse_spec", "MODES"]
+__all__ = [
+    "Dist",
+    "Row",
+    "SweepSpec",
+    "SpecError",
+    "load_spec",
+    "parse_spec",
+    "row_identity",
+    "MODES",
+]
 
 MODES = ("sim", "hil")
 DIST_KINDS = ("normal", "uniform", "loguniform", "choice")
@@ -333,10 +343,7 @@ class SweepSpec:
                 f"{exc.message} (row {where}: {shown or 'no grid keys'}, seed {seed})",
                 self.source,
             ) from None
-        ident = json.dumps(
-            {**self.settings(), "config": to_mapping(config)}, sort_keys=True, default=str
-        )
-        row_id = hashlib.sha256(ident.encode()).hexdigest()[:16]
+        row_id = row_identity(self.settings(), config)
         row = cache.get(row_id)
         if row is None:
             row = cache[row_id] = Row(row_id, seed, values, overrides, config)
@@ -347,6 +354,37 @@ class SweepSpec:
 
 def _zipped(key: str) -> list[str]:
     return [k.strip() for k in key.split(",")]
+
+
+def _flat(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, Mapping):
+            out.update(_flat(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+@functools.cache
+def _default_flat() -> dict[str, Any]:
+    return _flat(to_mapping(Config()))
+
+
+def row_identity(settings: Mapping[str, Any], config: Config) -> str:
+    """A row's id: a hash of the run settings and of every config value off its default.
+
+    Values at their default are left out, so a field added to the configuration later
+    (at its default) keeps every existing id; a run whose configuration differs in any
+    value the user set gets another id. (A *changed* default is not seen: delete the
+    results to recompute them; each row records its ``hilbridge_version``.)
+    """
+    defaults = _default_flat()
+    flat = _flat(to_mapping(config))
+    changed = {k: v for k, v in flat.items() if k not in defaults or defaults[k] != v}
+    ident = json.dumps({**settings, "config": changed}, sort_keys=True, default=str)
+    return hashlib.sha256(ident.encode()).hexdigest()[:16]
 
 
 def _seeds(raw: Any) -> tuple[int, ...]:
