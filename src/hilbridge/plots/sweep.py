@@ -15,7 +15,7 @@ import numpy as np
 if TYPE_CHECKING:
     from hilbridge.sweep.report import KeyStudy
 
-__all__ = ["plot_key_study"]
+__all__ = ["plot_key_study", "plot_overview"]
 
 _COLORS = {"smc": "tab:blue", "dfl": "tab:orange", "pid": "tab:green"}
 
@@ -99,3 +99,39 @@ def plot_key_study(study: KeyStudy, path: Path) -> Path:
     ax_sens.legend(fontsize=8)
     fig.savefig(path)
     return path
+
+
+def plot_overview(studies: list[KeyStudy], path: Path) -> Path:
+    """Median error per controller at each swept key's last (largest) level: one bar group
+    per key, the zero-error baseline (the first level, when shared) as a dashed line."""
+    from hilbridge.sweep.report import label_of
+
+    items = [s for s in studies if s.levels and s.cells.get(len(s.levels) - 1)]
+    fig = _figure(10.0, 3.8)
+    ax = fig.subplots()
+    ctrls = sorted({c for s in items for c in s.cells[len(s.levels) - 1]}, key=_order)
+    width = 0.8 / max(1, len(ctrls))
+    for j, ctrl in enumerate(ctrls):
+        xs, ys = [], []
+        for i, s in enumerate(items):
+            cell = s.cells[len(s.levels) - 1].get(ctrl)
+            if cell is None:
+                continue
+            v = cell.values("rms_ss") * 1000.0
+            v = v[np.isfinite(v)]
+            if v.size:
+                xs.append(i + (j - (len(ctrls) - 1) / 2) * width)
+                ys.append(float(np.median(v)))
+        ax.bar(xs, ys, width=width * 0.95, color=_COLORS.get(ctrl, "0.5"), label=ctrl.upper())
+    names = [f"{s.key.rsplit('.', 1)[-1]}\n{label_of(s.levels[-1])}" for s in items]
+    ax.set_xticks(range(len(items)), names, fontsize=7)
+    ax.set_yscale("log")
+    ax.set_ylabel("rms_ss median, true (mm)")
+    ax.set_title("each uncertainty at its largest level", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.savefig(path)
+    return path
+
+
+def _order(ctrl: str) -> tuple[int, str]:
+    return ({"smc": 0, "dfl": 1, "pid": 2}.get(ctrl, 9), ctrl)

@@ -261,6 +261,12 @@ def write_report(
     if spec.sets:
         fixed = ", ".join(f"`{k} = {json.dumps(v)}`" for k, v in spec.sets.items())
         lines += [f"Fixed: {fixed}.", ""]
+    singles = [s for s in studies if not s.others and s.key != CONTROLLER_KEY]
+    if figures and len(singles) > 1:
+        from hilbridge.plots.sweep import plot_overview
+
+        files.append(plot_overview(singles, out_dir / "overview.png"))
+        lines += ["![overview](overview.png)", ""]
     seen: set[str] = set()
     for study in studies:
         figure = None

@@ -186,6 +186,10 @@ class Dist:
 
     @property
     def label(self) -> str:
+        """Short text: ``uniform(0, 0.05)``, ``±0.01 x4`` (a symmetric uniform)."""
+        size = f" x{self.size}" if self.size else ""
+        if self.kind == "uniform" and self.args[0] == -self.args[1] != 0:
+            return f"\u00b1{self.args[1]:g}{size}"
         args = ", ".join(f"{a:g}" if _is_number(a) else str(a) for a in self.args)
         return f"{self.kind}({args})" + (f" x{self.size}" if self.size else "")
 
