@@ -65,6 +65,10 @@ def plot_key_study(study: KeyStudy, path: Path) -> Path:
     ax_box.set_title(f"{study.key}: error distribution per controller", fontsize=9)
     ax_box.legend(fontsize=8)
 
+    if study.random:
+        _scatter(ax_sens, study)
+        fig.savefig(path)
+        return path
     numeric = study.numeric
     xs = [level_of(v) for v in study.levels] if numeric else list(range(n_lv))
     for ctrl in ctrls:
@@ -99,6 +103,30 @@ def plot_key_study(study: KeyStudy, path: Path) -> Path:
     ax_sens.legend(fontsize=8)
     fig.savefig(path)
     return path
+
+
+def _scatter(ax: Any, study: KeyStudy) -> None:
+    """Error against the drawn value (its largest |entry| for a per-wheel array)."""
+    import json
+
+    from hilbridge.sweep.report import level_of
+
+    for ctrl, cell in sorted(study.cells.get(0, {}).items()):
+        xs, ys = [], []
+        for r in cell.rows:
+            v = r.get(study.key)
+            if isinstance(v, str) and v.startswith("["):
+                v = json.loads(v)
+            x, y = level_of(v), float(r.get("rms_ss", float("nan"))) * 1000.0
+            if np.isfinite(x) and np.isfinite(y) and y > 0:
+                xs.append(x)
+                ys.append(y)
+        ax.scatter(xs, ys, s=10, color=_COLORS.get(ctrl, "0.5"), alpha=0.7, label=ctrl.upper())
+    ax.set_yscale("log")
+    ax.set_xlabel(f"{study.key}: drawn value (largest |entry|)")
+    ax.set_ylabel("rms_ss, true (mm)")
+    ax.set_title("sensitivity to the draw", fontsize=9)
+    ax.legend(fontsize=8)
 
 
 def plot_overview(studies: list[KeyStudy], path: Path) -> Path:

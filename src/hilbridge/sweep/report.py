@@ -79,6 +79,7 @@ class KeyStudy:
     levels: list[Any]
     cells: dict[int, dict[str, Cell]]  # level index -> controller -> cell
     others: list[str]  # the block's other swept keys (marginalised over)
+    random: bool = False  # a [random] key: one level, drawn per seed, over every block
 
     @property
     def controllers(self) -> list[str]:
@@ -106,8 +107,8 @@ def study_tables(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[KeyStu
         keys = [k for k in block if k != CONTROLLER_KEY]
         if not keys and not spec.random:
             keys = list(block)  # only controllers (or nothing) swept: compare them
-        for key in [*keys, *spec.random]:
-            levels = list(block[key]) if key in block else [spec.random[key]]
+        for key in keys:
+            levels = list(block[key])
             canon = [json.dumps(_plain(v), sort_keys=True) for v in levels]
             cells: dict[int, dict[str, Cell]] = defaultdict(dict)
             for row in brows:
@@ -120,6 +121,19 @@ def study_tables(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[KeyStu
                 cells[i].setdefault(ctrl, Cell([])).rows.append(result)
             others = [k for k in block if k not in (key, CONTROLLER_KEY)]
             out.append(KeyStudy(b, key, levels, dict(cells), others))
+    for key, dist in spec.random.items():
+        cells = {0: {}}
+        seen: set[str] = set()
+        for brows in spec.block_rows():
+            for row in brows:
+                result = by_id.get(row.row_id)
+                if result is None or row.row_id in seen:
+                    continue
+                seen.add(row.row_id)
+                ctrl = str(result.get(CONTROLLER_KEY, "?"))
+                cells[0].setdefault(ctrl, Cell([])).rows.append(result)
+        others = [k for b in spec.blocks for k in b if k != CONTROLLER_KEY]
+        out.append(KeyStudy(-1, key, [dist], cells, list(dict.fromkeys(others)), random=True))
     return out
 
 
@@ -161,7 +175,10 @@ def _slug(key: str) -> str:
 
 
 def _key_section(study: KeyStudy, figure: str | None) -> list[str]:
-    lines = [f"### `{study.key}`" + (f" (block {study.block})" if study.others else "")]
+    if study.random:
+        lines = [f"### `{study.key}` (drawn per seed: {label_of(study.levels[0])})"]
+    else:
+        lines = [f"### `{study.key}`" + (f" (block {study.block})" if study.others else "")]
     if study.others:
         lines.append(f"Marginalised over {', '.join(f'`{k}`' for k in study.others)}.")
     lines += [
@@ -207,36 +224,48 @@ def _fmt(x: float, spec: str = ".2f") -> str:
     return "-" if not math.isfinite(x) else format(x, spec)
 
 
-def _best_points(spec: SweepSpec, rows: Sequence[dict[str, Any]], b: int) -> list[str]:
-    block = spec.blocks[b]
-    keys = [k for k in block if k != CONTROLLER_KEY]
-    if len(keys) < 2:
+def _is_gain(key: str) -> bool:
+    return key != CONTROLLER_KEY and all(
+        k.strip().startswith("controller.") for k in key.split(",")
+    )
+
+
+def _point_label(key: str, value: Any) -> str:
+    names = [k.strip().rsplit(".", 1)[-1] for k in key.split(",")]
+    if len(names) > 1 and isinstance(value, list) and len(set(map(str, value))) == 1:
+        return f"{'='.join(names)}={label_of(value[0])}"
+    return f"{','.join(names)}={label_of(value)}"
+
+
+def _best_points(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Grid points ranked by median rms_ss, over every block (when gains are swept)."""
+    if not any(_is_gain(k) for b in spec.blocks for k in b):
         return []
     by_id = {str(r["row_id"]): r for r in rows}
     groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    labels: dict[str, str] = {}
-    for row in spec.block_rows()[b]:
-        result = by_id.get(row.row_id)
-        if result is None:
-            continue
-        ctrl = str(result.get(CONTROLLER_KEY, "?"))
-        point = ", ".join(f"{k.rsplit('.', 1)[-1]}={label_of(row.values[k])}" for k in keys)
-        g = f"{ctrl}: {point}"
-        groups[g].append(result)
-        labels[g] = point
+    for b, brows in enumerate(spec.block_rows()):
+        keys = [k for k in spec.blocks[b] if k != CONTROLLER_KEY]
+        for row in brows:
+            result = by_id.get(row.row_id)
+            if result is None:
+                continue
+            ctrl = str(result.get(CONTROLLER_KEY, "?"))
+            point = ", ".join(_point_label(k, row.values[k]) for k in keys) or "defaults"
+            groups[f"{ctrl}: {point}"].append(result)
     ranked = []
     for g, rs in groups.items():
         rms = np.array([_num(r.get("rms_ss")) for r in rs])
-        ranked.append((_pct(rms, 50), _pct(rms, 90), g, len(rs)))
-    ranked.sort(key=lambda x: (math.inf if not math.isfinite(x[0]) else x[0], x[2]))
+        worst = np.array([_num(r.get("max_ss")) for r in rs])
+        ranked.append((_pct(rms, 50), _pct(rms, 90), _pct(worst, 100), g, len(rs)))
+    ranked.sort(key=lambda x: (math.inf if not math.isfinite(x[0]) else x[0], x[3]))
     lines = [
-        f"### Best grid points of block {b} (by median rms_ss)",
+        "### Grid points ranked by median rms_ss",
         "",
-        "| rank | controller: grid point | n | rms_ss median (mm) | p90 (mm) |",
-        "|---:|---|---:|---:|---:|",
+        "| rank | controller: grid point | n | rms_ss median (mm) | p90 (mm) | max_ss max (mm) |",
+        "|---:|---|---:|---:|---:|---:|",
     ]
-    for rank, (med, p90, g, n) in enumerate(ranked[:10], 1):
-        lines.append(f"| {rank} | {g} | {n} | {_mm(med)} | {_mm(p90)} |")
+    for rank, (med, p90, top, g, n) in enumerate(ranked, 1):
+        lines.append(f"| {rank} | {g} | {n} | {_mm(med)} | {_mm(p90)} | {_mm(top)} |")
     return [*lines, ""]
 
 
@@ -282,8 +311,7 @@ def write_report(
             files.append(path)
             figure = path.name
         lines += _key_section(study, figure)
-    for b in range(len(spec.blocks)):
-        lines += _best_points(spec, rows, b)
+    lines += _best_points(spec, rows)
     summary = out_dir / "summary.md"
     summary.write_text("\n".join(lines), encoding="utf-8")
     files.append(summary)
