@@ -220,6 +220,38 @@ def _key_section(study: KeyStudy, figure: str | None) -> list[str]:
     return [*lines, ""]
 
 
+def _overview_table(studies: list[KeyStudy]) -> list[str]:
+    """One line per swept key and level: median (p90) rms_ss per controller, and the
+    sliding term paired by seed."""
+    ctrls = sorted({c for s in studies for by_c in s.cells.values() for c in by_c}, key=_rank)
+    head = " | ".join(f"{c.upper()} median (p90)" for c in ctrls)
+    lines = [
+        "### Overview: true rms_ss in mm, median (p90) over the seeds",
+        "",
+        f"| uncertainty | level | {head} | SMC - DFL, paired (mm) | SMC better |",
+        "|---|---|" + "---:|" * len(ctrls) + "---:|---:|",
+    ]
+    for study in studies:
+        for i, level in enumerate(study.levels):
+            by_c = study.cells.get(i, {})
+            cols = []
+            for c in ctrls:
+                cell = by_c.get(c)
+                if cell is None:
+                    cols.append("-")
+                    continue
+                v = cell.values("rms_ss")
+                cols.append(f"{_mm(_pct(v, 50))} ({_mm(_pct(v, 90))})")
+            p = _paired(study, i)
+            paired = f"{p[0] * 1000:+.2f} | {p[1] * 100:.0f} %" if p else "- | -"
+            lines.append(f"| `{study.key}` | {label_of(level)} | {' | '.join(cols)} | {paired} |")
+    return [*lines, ""]
+
+
+def _rank(ctrl: str) -> tuple[int, str]:
+    return (_ORDER.get(ctrl, 9), ctrl)
+
+
 def _fmt(x: float, spec: str = ".2f") -> str:
     return "-" if not math.isfinite(x) else format(x, spec)
 
@@ -296,6 +328,8 @@ def write_report(
 
         files.append(plot_overview(singles, out_dir / "overview.png"))
         lines += ["![overview](overview.png)", ""]
+    if singles:
+        lines += _overview_table(singles)
     seen: set[str] = set()
     for study in studies:
         figure = None
