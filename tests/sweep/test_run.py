@@ -81,3 +81,13 @@ def test_sim_and_lockstep_hil_agree_on_the_same_plant(overrides: dict[str, objec
     assert hil["rms_ss"] == pytest.approx(sim["rms_ss"], rel=0.25, abs=1e-3)
     assert hil["ticks"] == sim["ticks"]
     assert hil["est_rms_ss"] == pytest.approx(sim["est_rms_ss"], rel=0.5, abs=2e-3)
+
+
+def test_a_hil_row_with_lockstep_timeouts_is_flagged(monkeypatch: pytest.MonkeyPatch) -> None:
+    def starved(task: Task) -> dict[str, object]:
+        return {"rms_ss": 0.002, "lockstep_timeouts": 3, "ticks": 10}
+
+    monkeypatch.setattr(sweep_run, "_run_hil", starved)
+    r = run_row(task("hil"))
+    assert r["error"].startswith("LockstepTimeout: 3 lockstep waits timed out")
+    assert r["rms_ss"] == 0.002 and r["lockstep_timeouts"] == 3  # the figures are kept

@@ -248,7 +248,8 @@ def run_row(task: Task) -> dict[str, Any]:
     Columns: ``row_id``, ``seed``, ``mode``, ``duration``, ``t_ss``, ``converge_tol``,
     ``hilbridge_version``, every parameter (:func:`param_columns`), every metric of
     :data:`METRICS`, and ``error`` ("" when the run completed; else the exception, with
-    the metrics NaN: a run that raises is a finding too, and the sweep goes on).
+    the metrics NaN: a run that raises is a finding too, and the sweep goes on; or, in
+    HIL mode, the lockstep timeouts that make the row irreproducible, metrics kept).
     """
     row: dict[str, Any] = {
         "row_id": task.row_id,
@@ -263,6 +264,13 @@ def run_row(task: Task) -> dict[str, Any]:
     try:
         m = _run_sim(task) if task.mode == "sim" else _run_hil(task)
         error = ""
+        if m.get("lockstep_timeouts", 0) > 0:
+            # the robot stopped waiting for the controller (a starved machine): the run
+            # is no longer lockstep, so not reproducible; `--retry-errors` runs it again
+            error = (
+                f"LockstepTimeout: {m['lockstep_timeouts']} lockstep waits timed out "
+                "(machine too slow; this row is not deterministic)"
+            )
     except Exception as exc:  # noqa: BLE001 - recorded in the row, the sweep goes on
         m = {}
         last = traceback.extract_tb(exc.__traceback__)[-1:]
