@@ -23,7 +23,7 @@ _COLORS = {"smc": "tab:blue", "dfl": "tab:orange", "pid": "tab:green"}
 def _figure(w: float, h: float) -> Any:
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(w, h), dpi=80, layout="constrained")
+    return Figure(figsize=(w, h), dpi=72, layout="constrained")
 
 
 def plot_key_study(study: KeyStudy, path: Path) -> Path:

@@ -334,7 +334,8 @@ def write_report(
     for study in studies:
         figure = None
         if figures and any(study.cells.values()):
-            name = f"{_slug(study.key)}" + (f"_b{study.block}" if study.others else "")
+            block = f"_b{study.block}" if study.others and not study.random else ""
+            name = f"{_slug(study.key)}{block}"
             if name in seen:
                 name = f"{name}_b{study.block}"
             seen.add(name)
