@@ -74,7 +74,8 @@ def test_rerun_reproduces_the_setpoints_and_finds_a_flipped_bit(
     assert rc == 0 and out["mismatches"] == 0, out["first_mismatch"]
     # 301 position ticks and the exit group (zero speed, brake_on_exit)
     assert out["positions"] == 301 and out["ticks"] == 302 and out["exit_brake"]
-    assert out["commands"] == 8 * 302  # eight set-points per tick
+    # eight set-points per tick (CiA 402 pp steering: + a bit 4 pulse when the target moves)
+    assert out["commands"] == 8 * 302 if protocol == "odrive" else out["commands"] > 8 * 302
     # flip one bit of the 100th FR traction set-point: found, and named
     sp_id = "203" if protocol == "cia402" else f"{0x12 << 5 | 0x00D:03X}"
     lines = path.read_text().splitlines(keepends=True)

@@ -45,7 +45,8 @@ def test_load_figures_by_hand() -> None:
     cfg = DrivesConfig(protocol="cia402")
     codec = Codec()
     msgs = plan_messages(cfg, codec, 100.0)
-    drives_bps = 8 * (2 * 115 * 100 + 65 * 20) + 65 * 20
+    # (+ the bit 4 pulse of the four pp steering axes: one more RPDO1 each per tick)
+    drives_bps = 8 * (2 * 115 * 100 + 65 * 20) + 4 * 115 * 100 + 65 * 20
     dbc_bps = sum(
         r.bits_per_s
         for r in bus_load(

@@ -138,7 +138,7 @@ class _Axis:
     failed: bool = False
     statusword: int = 0
     actual: float = math.nan  # raw
-    toggle: bool = False
+    last_target: float = math.nan
     last_sent: tuple[int, float] | None = None
     job: Future[None] | None = None
     events: list[tuple[str, Any]] = field(default_factory=list)
@@ -398,11 +398,18 @@ class Cia402Drives(Drives):
                 elif ax.kind == "traction":
                     self._send_rpdo(ax, CW.ENABLE_OPERATION, s.speed_to_raw(speed).raw)
                 else:
-                    cw = CW.ENABLE_OPERATION
-                    if not self.config.cyclic:  # pp: a new set-point on each rising edge of bit 4
-                        ax.toggle = not ax.toggle
-                        cw |= CW.CHANGE_SET_IMMEDIATELY | (CW.NEW_SET_POINT if ax.toggle else 0)
-                    self._send_rpdo(ax, cw, s.angle_to_raw(angle).raw)
+                    target = s.angle_to_raw(angle).raw
+                    if self.config.cyclic:  # csp: every RPDO's target is the set-point
+                        self._send_rpdo(ax, CW.ENABLE_OPERATION, target)
+                        continue
+                    # pp: a drive takes a new set-point on the rising edge of bit 4 (with
+                    # bit 5, change set immediately); a pulse low-high per changed target
+                    # gives one per tick, where a bit 4 handshake would give one per two
+                    base = CW.ENABLE_OPERATION | CW.CHANGE_SET_IMMEDIATELY
+                    if target != ax.last_target:
+                        self._send_rpdo(ax, base, target)
+                        ax.last_target = target
+                    self._send_rpdo(ax, base | CW.NEW_SET_POINT, target)
 
     def quick_stop(self, now: float) -> None:
         self._now = now
@@ -477,6 +484,8 @@ class Cia402Drives(Drives):
             out.append(Traffic("SYNC", 0x080, 0, tick_divider=1))
         for ax in self.axes:
             n = ax.cfg.node_id
+            if ax.kind == "steering" and not cfg.cyclic:  # pp: bit 4 low, then high
+                out.append(Traffic(f"RPDO1 node {n} (bit 4 low)", 0x200 + n, 6, tick_divider=1))
             out += [
                 Traffic(f"RPDO1 node {n}", 0x200 + n, 6, tick_divider=1),
                 Traffic(f"TPDO1 node {n}", 0x180 + n, 6, tick_divider=1),

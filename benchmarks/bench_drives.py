@@ -1,0 +1,133 @@
+"""Drive protocols against our own frames: tracking (rms_ss) and the dead-controller stop.
+
+    python benchmarks/bench_drives.py [--seconds 30] [--noise fast --sigma 0.01 --seed 7]
+
+Lockstep, in process, on python-can's virtual bus: the same run (noise, seed, controller)
+with ``--drives dbc``, ``cia402`` and ``odrive``; prints rms_ss / max_ss per protocol and the
+ratio to dbc, then, per protocol, the time from a kill of the controller (no more frames) to
+every wheel at zero speed, against consumer time + ramp. Both nodes wait long for each other
+(lockstep_timeout 60 s), so a stalled machine cannot change the figures: they are not timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import threading
+import time
+
+from hilbridge.core.drive import DriveParams
+from hilbridge.core.params import NoiseParams
+from hilbridge.core.safety import SafetyParams
+from hilbridge.core.trajectory import make_trajectory
+from hilbridge.drives.config import DrivesConfig
+from hilbridge.nodes.controller import ControllerNode, _Notifier
+from hilbridge.nodes.robot import RobotNode
+from hilbridge.transport import open_bus
+
+
+def run(protocol: str, seconds: float, noise: NoiseParams, kill_at: float | None = None) -> dict:
+    drives = DrivesConfig(protocol=protocol, consumer_ms=100)
+    channel = f"bench-drives-{os.getpid()}-{protocol}-{time.monotonic_ns()}"
+    c_bus, r_bus = (
+        open_bus(interface="virtual", channel=channel),
+        open_bus(interface="virtual", channel=channel),
+    )
+    try:
+        controller = ControllerNode(
+            c_bus,
+            safety=SafetyParams(sensor_period=0.01),
+            lockstep=True,
+            lockstep_timeout=60.0,
+            notifier=_Notifier(),
+            brake_on_exit=False,
+            drives=drives,
+        )
+        robot = RobotNode(
+            r_bus,
+            noise=noise,
+            drive=DriveParams(),
+            lockstep=True,
+            lockstep_timeout=60.0 if kill_at is None else 1.0,
+            wait_for_controller=60.0,
+            record=kill_at is not None,
+            reference=make_trajectory(controller.params.trajectory),
+            drives=drives,
+        )
+        stop = threading.Event()
+        worker = threading.Thread(target=controller.run, args=(stop,), daemon=True)
+        marks: dict[str, float] = {}
+
+        def on_period(r: RobotNode) -> None:
+            if kill_at is not None and "kill" not in marks and r.t >= kill_at:
+                marks["kill"] = r.t
+                marks["v0"] = max(abs(d.speed) for d in r.drives)
+                stop.set()
+
+        worker.start()
+        t0 = time.perf_counter()
+        summary = robot.run(threading.Event(), duration=seconds, on_period=on_period)
+        wall = time.perf_counter() - t0
+        stop.set()
+        worker.join(30)
+        if controller.drives is not None:
+            controller.drives.close()
+        out = {
+            "rms_ss": summary["rms_ss"],
+            "max_ss": summary["max_ss"],
+            "wall_s": wall,
+            "safe_stops": sum(
+                1 for t in controller.safety.transitions if t.to_state.name == "SAFE_STOP"
+            ),
+        }
+        if kill_at is not None:
+            zero = next(
+                s.t
+                for s in robot.samples
+                if s.t > marks["kill"] and all(abs(v) < 1e-9 for v in s.speeds)
+            )
+            out.update(
+                stop_s=zero - marks["kill"],
+                v0=marks["v0"],
+                bound_s=drives.consumer_time + marks["v0"] / robot.drive_params.brake_decel,
+            )
+        return out
+    finally:
+        c_bus.shutdown()
+        r_bus.shutdown()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--noise", default="none")
+    ap.add_argument("--sigma", type=float, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    kw = {"kind": a.noise, "seed": a.seed}
+    if a.sigma is not None:
+        kw["sigma"] = a.sigma
+    noise = NoiseParams(**kw)
+    print(f"loadavg before: {open('/proc/loadavg').read().strip()}")
+    ref = None
+    for p in ("dbc", "cia402", "odrive"):
+        r = run(p, a.seconds, noise)  # dbc: the nodes' own WheelCmd / DriveStatus frames
+        ref = r["rms_ss"] if ref is None else ref
+        print(
+            f"{p:7s} rms_ss {r['rms_ss'] * 1e3:8.3f} mm  max_ss {r['max_ss'] * 1e3:8.3f} mm  "
+            f"ratio {r['rms_ss'] / ref:6.3f}  safe_stops {r['safe_stops']}  wall {r['wall_s']:.1f} s"
+        )
+    for p in ("cia402", "odrive"):
+        r = run(p, 8.0, noise, kill_at=5.0)
+        print(
+            f"{p:7s} kill -> all wheels at zero in {r['stop_s'] * 1e3:.0f} ms "
+            f"(consumer 100 ms + ramp {r['v0'] / 5.0 * 1e3:.0f} ms from {r['v0']:.2f} m/s "
+            f"= {r['bound_s'] * 1e3:.0f} ms)"
+        )
+    print(f"loadavg after: {open('/proc/loadavg').read().strip()}")
+    assert math.isfinite(ref or math.nan)
+
+
+if __name__ == "__main__":
+    main()
