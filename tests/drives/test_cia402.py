@@ -134,12 +134,12 @@ def test_injected_fault_is_reported(
 def test_sdo_timeout_is_one_error_naming_node_and_object(
     make_bus: Callable[[], can.BusABC],
 ) -> None:
-    loop = Loop(make_bus, DrivesConfig(protocol="cia402", sdo_timeout=0.02, sdo_retries=1))
+    # (timeouts generous for a loaded machine: only the silent node may time out)
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402", sdo_timeout=0.5, sdo_retries=1))
     loop.twin.inject("no_sdo", "RR", "steering")
     loop.until(lambda: bool(loop.faults), 5.0)
-    f = loop.faults[0]
-    assert f.kind == "startup" and f.axis == "RR steering (node 8)"
-    assert "node 8: No SDO response received reading 0x1018:01" in f.detail
+    assert [(f.kind, f.axis) for f in loop.faults] == [("startup", "RR steering (node 8)")]
+    assert "node 8: No SDO response received reading 0x1018:01" in loop.faults[0].detail
 
 
 def test_dead_controller_stops_every_wheel(make_bus: Callable[[], can.BusABC]) -> None:
