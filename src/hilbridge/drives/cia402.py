@@ -684,6 +684,10 @@ class Cia402Twin(DriveTwin):
 
     def tick(self, now: float) -> None:
         self._now = now
+        if now < self._last_tick:  # the clock restarted (the robot's run after its wait)
+            self._last_tick = -math.inf
+            for ax in self.axes:
+                ax.next_hb = min(ax.next_hb, now)
         for ax in self.axes:
             if ax.nmt == "initialising":
                 self._boot(ax, now, reset_app=True)  # power-on: boot-up by itself

@@ -334,6 +334,11 @@ class OdriveTwin(DriveTwin):
 
     def tick(self, now: float) -> None:
         timeout = self.config.consumer_time
+        if now < self._last_tick:  # the clock restarted (the robot's run after its wait)
+            self._last_tick = -math.inf
+            for a in self.axes:
+                a.next_hb = min(a.next_hb, now)
+                a.last_msg = min(a.last_msg, now) if math.isfinite(a.last_msg) else a.last_msg
         for a in self.axes:
             if (
                 a.state == AXIS_STATE_CLOSED_LOOP_CONTROL

@@ -171,6 +171,7 @@ class RobotNode:
             self._twin_ids = self.twin.receive_ids()
         self.endpoint.apply_receive_filters("robot", rx_filters, self._twin_ids)
         self.drive_frames = 0
+        self._twin_wait = 0.0  # the twin's clock while the robot waits (real time)
         self.noise = MeasurementNoise(self.noise_params)
         self.lockstep = lockstep
         self.lockstep_timeout = lockstep_timeout
@@ -323,7 +324,7 @@ class RobotNode:
         if twin is None or msg.arbitration_id not in self._twin_ids:
             return self.codec.decode(msg)
         self.drive_frames += 1
-        now = self._sim_now()
+        now = self._sim_now() + self._twin_wait
         twin.handle(msg, now)
         for unit in twin.take_setpoints():
             speed, angle, enable = twin.setpoint(unit)
@@ -344,11 +345,15 @@ class RobotNode:
             self.other_frames += 1
 
     def _wait_controller(self, stop: threading.Event) -> None:
-        deadline = time.monotonic() + self.wait_for_controller
+        wait0 = time.monotonic()
+        deadline = wait0 + self.wait_for_controller
         while not self.controller_seen and not stop.is_set():
             if self.twin is not None:
-                # the drives boot, are configured and enabled while the robot waits
-                self.twin.tick(self.t)
+                # the drives boot, are configured and enabled while the robot waits; in
+                # real time their clock runs meanwhile (heartbeats go on), in lockstep it
+                # stands still like the controller's
+                self._twin_wait = 0.0 if self.lockstep else time.monotonic() - wait0
+                self.twin.tick(self.t + self._twin_wait)
                 self._pending.clear()
                 self._answered.clear()
             remaining = deadline - time.monotonic()
@@ -361,6 +366,9 @@ class RobotNode:
             item = self._recv(min(remaining, 0.1 if self.twin is None else 0.005))
             if not isinstance(item, WheelCommandFrame):  # stale commands are not answers
                 self._handle(item)
+
+    def _wait_done(self) -> None:
+        self._twin_wait = 0.0
 
     def _collect_lockstep(self, stop: threading.Event) -> None:
         if self.sensor_fault == "silent":
@@ -457,6 +465,7 @@ class RobotNode:
         stop = stop if stop is not None else threading.Event()
         if self.wait_for_controller > 0:
             self._wait_controller(stop)
+            self._wait_done()
         if self.lockstep:
             while not stop.is_set() and (n_end is None or self.k < n_end):
                 self.step_lockstep(stop)
