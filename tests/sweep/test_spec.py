@@ -244,3 +244,16 @@ def test_row_identity_ignores_values_at_their_default() -> None:
     assert row_identity(settings, apply_overrides(Config(), **{"drive.tau_speed": 0.05})) == base
     assert row_identity(settings, apply_overrides(Config(), **{"drive.tau_speed": 0.1})) != base
     assert row_identity({**settings, "duration": 20.0}, Config()) != base
+
+
+def test_mode_as_a_grid_axis_runs_each_row_both_ways() -> None:
+    spec = spec_of('[sweep]\nseeds = 2\n[grid]\n"sweep.mode" = ["sim", "hil"]\n')
+    rows = spec.rows()
+    assert [(r.mode, r.seed) for r in rows] == [("sim", 0), ("sim", 1), ("hil", 0), ("hil", 1)]
+    assert rows[0].config == rows[2].config and rows[0].row_id != rows[2].row_id
+    assert "sweep.mode" not in rows[0].overrides
+    # the same row as a plain spec of that mode: results are shared
+    plain = spec_of('[sweep]\nseeds = 2\nmode = "hil"\n').rows()
+    assert plain[0].row_id == rows[2].row_id
+    with pytest.raises(SpecError, match=r"^t\.toml: sweep\.mode: must be one of"):
+        spec_of('[grid]\n"sweep.mode" = ["sim", "hw"]\n')

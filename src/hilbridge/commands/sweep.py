@@ -127,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
     spec_ids = {r.row_id for r in rows}
     extra = len(done - spec_ids)
     _info(
-        f"{args.spec}: {len(rows)} runs ({spec.mode}, {spec.duration:g} s each), "
+        f"{args.spec}: {len(rows)} runs "
+        f"({'/'.join(sorted({r.mode for r in rows}))}, {spec.duration:g} s each), "
         f"{len(rows) - len(todo)} already in {out}, {len(todo)} to run"
         + (f"; {extra} other rows in the file are kept" if extra else "")
     )
@@ -144,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
             Task(
                 row_id=r.row_id,
                 seed=r.seed,
-                mode=spec.mode,
+                mode=r.mode,
                 duration=spec.duration,
                 t_ss=spec.t_ss,
                 converge_tol=spec.converge_tol,

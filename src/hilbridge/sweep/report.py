@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from hilbridge.sweep.spec import Dist, SweepSpec
+from hilbridge.sweep.spec import MODE_KEY, Dist, SweepSpec
 
 __all__ = ["write_report", "level_of", "label_of", "KeyStudy", "study_tables"]
 
@@ -89,6 +89,16 @@ class KeyStudy:
     @property
     def numeric(self) -> bool:
         return all(math.isfinite(level_of(v)) for v in self.levels)
+
+
+def _column(row: dict[str, Any], key: str) -> Any:
+    """A swept key's value in a result row (``sweep.mode`` is the ``mode`` column; zipped
+    keys ``"a, b"`` are the tuple of their columns)."""
+    if key == MODE_KEY:
+        return row.get("mode")
+    if "," in key:
+        return tuple(row.get(k.strip()) for k in key.split(","))
+    return row.get(key)
 
 
 def _num(v: Any) -> float:
@@ -158,7 +168,7 @@ def _paired(study: KeyStudy, i: int) -> tuple[float, float, int] | None:
 
     def by_seed(cell: Cell) -> dict[tuple[Any, ...], float]:
         return {
-            (r.get("seed"), *(r.get(k) for k in study.others)): _num(r.get("rms_ss"))
+            (r.get("seed"), *(_column(r, k) for k in study.others)): _num(r.get("rms_ss"))
             for r in cell.rows
         }
 
@@ -313,7 +323,8 @@ def write_report(
     lines = [
         f"# Sweep report: {Path(spec.source).name}",
         "",
-        f"Mode {spec.mode}, {spec.duration:g} s per run, steady state t >= {spec.t_ss:g} s, "
+        f"Mode {'/'.join(sorted({r.mode for r in spec.rows()}))}, {spec.duration:g} s per run, "
+        f"steady state t >= {spec.t_ss:g} s, "
         f"{len(spec.seeds)} seeds, convergence band {spec.converge_tol * 1000:g} mm. "
         f"{len(rows)} rows ({n_err} with errors). Errors are true position errors against "
         "the reference at the controller's sample times.",

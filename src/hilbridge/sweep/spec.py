@@ -24,7 +24,8 @@ A spec::
     "model_error.wheel_radius_error" = { normal = [0.0, 0.02], size = 4 }
 
 Keys are the dotted names of ``--set``; nested tables (``[grid.drive] tau_speed = [...]``)
-are the same keys. A grid key naming several keys, ``"smc.k1, smc.k2" = [[1, 1], [3, 3]]``,
+are the same keys; the grid key ``"sweep.mode" = ["sim", "hil"]`` runs each row both ways.
+A grid key naming several keys, ``"smc.k1, smc.k2" = [[1, 1], [3, 3]]``,
 moves them together (one axis, not a product). A distribution is a table with one of
 ``normal = [mean, sigma]``, ``uniform = [lo, hi]``, ``loguniform = [lo, hi]``,
 ``choice = [a, b, ...]`` and optionally
@@ -70,6 +71,8 @@ __all__ = [
 ]
 
 MODES = ("sim", "hil")
+#: a grid axis over the run mode: the same rows offline and in the HIL loop
+MODE_KEY = "sweep.mode"
 DIST_KINDS = ("normal", "uniform", "loguniform", "choice")
 _SWEEP_KEYS = (
     "mode",
@@ -216,6 +219,8 @@ class Row:
         draws, seed keys), concrete.
     config : Config
         The validated configuration of the run.
+    mode : {"sim", "hil"}
+        How it runs: ``sweep.mode``, or the row's value of a ``"sweep.mode"`` grid axis.
     """
 
     row_id: str
@@ -223,6 +228,7 @@ class Row:
     values: dict[str, Any]
     overrides: dict[str, Any]
     config: Config = field(repr=False)
+    mode: str = "sim"
 
 
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -337,6 +343,9 @@ class SweepSpec:
                 overrides[key] = v
         for key in self.seed_keys:
             overrides[key] = seed
+        mode = overrides.pop(MODE_KEY, self.mode)
+        if mode not in MODES:
+            raise SpecError(MODE_KEY, f"must be one of {MODES}, got {mode!r}", self.source)
         try:
             config = apply_overrides(self.base, **overrides)
         except ConfigError as exc:
@@ -347,12 +356,12 @@ class SweepSpec:
                 f"{exc.message} (row {where}: {shown or 'no grid keys'}, seed {seed})",
                 self.source,
             ) from None
-        row_id = row_identity(self.settings(), config)
+        row_id = row_identity({**self.settings(), "mode": mode}, config)
         row = cache.get(row_id)
         if row is None:
-            row = cache[row_id] = Row(row_id, seed, values, overrides, config)
+            row = cache[row_id] = Row(row_id, seed, values, overrides, config, mode)
         elif row.values != values:
-            row = Row(row_id, seed, values, overrides, config)
+            row = Row(row_id, seed, values, overrides, config, mode)
         return row
 
 
