@@ -85,9 +85,9 @@ def test_sim_and_lockstep_hil_agree_on_the_same_plant(overrides: dict[str, objec
 
 def test_a_hil_row_with_lockstep_timeouts_is_flagged(monkeypatch: pytest.MonkeyPatch) -> None:
     def starved(task: Task) -> dict[str, object]:
-        return {"rms_ss": 0.002, "lockstep_timeouts": 3, "ticks": 10}
+        return {"rms_ss": 0.002, "lockstep_timeouts": 3, "stale_stops": 1, "ticks": 10}
 
     monkeypatch.setattr(sweep_run, "_run_hil", starved)
     r = run_row(task("hil"))
-    assert r["error"].startswith("LockstepTimeout: 3 lockstep waits timed out")
+    assert r["error"].startswith("LockstepTimeout: 4 lockstep waits timed out")
     assert r["rms_ss"] == 0.002 and r["lockstep_timeouts"] == 3  # the figures are kept

@@ -178,6 +178,7 @@ def _run_sim(task: Task) -> dict[str, Any]:
 
 
 def _run_hil(task: Task) -> dict[str, Any]:
+    from hilbridge.core.safety import ControllerState
     from hilbridge.core.trajectory import make_trajectory
     from hilbridge.nodes.runner import RunConfig, run_in_process
 
@@ -234,6 +235,13 @@ def _run_hil(task: Task) -> dict[str, Any]:
             task.converge_tol,
         )["rms_ss"]
     s = run.summary
+    # on a virtual bus with no fault injected, a stale sensor in lockstep can only be the
+    # controller's wall-clock wait running out (a starved machine), not the plant
+    m["stale_stops"] = sum(
+        1
+        for tr in run.controller.safety.transitions
+        if tr.to_state is ControllerState.SAFE_STOP and tr.reason.startswith("sensor stale")
+    )
     m.update(
         safe_stops=int(s["safe_stops"]),
         watchdog_trips=int(s["watchdog_trips"]),
@@ -264,11 +272,12 @@ def run_row(task: Task) -> dict[str, Any]:
     try:
         m = _run_sim(task) if task.mode == "sim" else _run_hil(task)
         error = ""
-        if m.get("lockstep_timeouts", 0) > 0:
-            # the robot stopped waiting for the controller (a starved machine): the run
-            # is no longer lockstep, so not reproducible; `--retry-errors` runs it again
+        waits = int(m.get("lockstep_timeouts", 0)) + int(m.get("stale_stops", 0))
+        if waits > 0:
+            # a node stopped waiting for the other (a starved machine): the run is no
+            # longer lockstep, so not reproducible; `--retry-errors` runs it again
             error = (
-                f"LockstepTimeout: {m['lockstep_timeouts']} lockstep waits timed out "
+                f"LockstepTimeout: {waits} lockstep waits timed out "
                 "(machine too slow; this row is not deterministic)"
             )
     except Exception as exc:  # noqa: BLE001 - recorded in the row, the sweep goes on
