@@ -57,3 +57,21 @@ def test_robot_node_and_simulator_agree_under_model_error(channel: str) -> None:
     assert sim["rms_ss"] > 0.02
     assert hil["rms_ss"] == pytest.approx(sim["rms_ss"], rel=0.05)
     assert hil["safe_stops"] == 0 and hil["lockstep_timeouts"] == 0
+
+
+def test_runner_passes_the_lockstep_timeout_to_both_nodes(channel: str) -> None:
+    res = run_in_process(
+        RunConfig(
+            duration=0.05,
+            lockstep=True,
+            lockstep_timeout=7.5,
+            bus={"interface": "virtual", "channel": channel},
+        )
+    )
+    assert res.robot.lockstep_timeout == 7.5  # type: ignore[attr-defined]
+    assert res.controller.lockstep_timeout == 7.5  # type: ignore[attr-defined]
+    default = run_in_process(
+        RunConfig(duration=0.05, lockstep=True, bus={"interface": "virtual", "channel": channel})
+    )
+    assert default.robot.lockstep_timeout == 1.0  # type: ignore[attr-defined]
+    assert default.controller.lockstep_timeout == 0.5  # type: ignore[attr-defined]

@@ -47,7 +47,8 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
     try:
         procs.append(
             subprocess.Popen(
-                [*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                [*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port)]
+                + ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"],
                 stdout=logs[0],
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # its own process group: killed as a whole
@@ -57,7 +58,8 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
             procs.append(
                 subprocess.Popen(
                     [*dask, "worker", addr, "--host", "127.0.0.1", "--nthreads", "1"]
-                    + ["--no-dashboard", "--name", f"w{i}", "--local-directory", str(tmp_path)],
+                    + ["--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--name", f"w{i}"]
+                    + ["--local-directory", str(tmp_path)],
                     stdout=logs[i],
                     stderr=subprocess.STDOUT,
                     start_new_session=True,
@@ -83,7 +85,13 @@ def test_scheduler_and_two_workers_give_the_rows_of_one_local_worker(
     assert main(["sweep", str(spec), "--scheduler", dask_cluster, "--out", str(remote)]) == 0
     err = capsys.readouterr().err
     assert f"running on {dask_cluster} (2 workers)" in err
-    assert main(["sweep", str(spec), "--workers", "1", "--out", str(local)]) == 0
+    # the reference: one local worker (a thread of this process: no second process start-up)
+    rows = load_spec(spec).rows()
+    tasks = [Task(r.row_id, r.seed, "sim", 4.0, 2.0, 0.05, r.config) for r in rows]
+    store = ResultStore(local)
+    with connect(None, 1, processes=False, dashboard=False) as client:
+        run_tasks(client, tasks, store, progress=False)
+    store.finalize()
     a, b = read_rows(remote), read_rows(local)
     assert len(a) == 4 and canonical(a) == canonical(b)
     # the spec's order, whatever order the two workers finished in

@@ -68,6 +68,10 @@ class RunConfig:
         ``"dbc"``: our own frames. With real drives the robot waits (up to
         ``DRIVES_START_TIMEOUT`` wall s) for the controller, which advertises itself once all
         axes are ready, so that both time bases start at the first position frame.
+    lockstep_timeout : float, optional
+        Lockstep: the longest wall-clock wait (s) of each node for the other (the robot for
+        its commands, the controller for a position frame); None: the nodes' defaults.
+        A starved machine needs more (sweeps use 30 s), or a run leaves lockstep.
     """
 
     controller: ControllerParams = field(default_factory=ControllerParams)
@@ -82,6 +86,7 @@ class RunConfig:
     t_ss: float = 10.0
     budget: float | None = None
     drives: DrivesConfig | None = None
+    lockstep_timeout: float | None = None
 
 
 @dataclass
@@ -114,6 +119,10 @@ def tracking_metrics(
         "max_ss": max_ss(t, truth - ref, t_ss),
         "rms_meas_ss": rms_ss(t, meas - ref, t_ss),
     }
+
+
+def _waits(cfg: RunConfig) -> dict[str, Any]:
+    return {} if cfg.lockstep_timeout is None else {"lockstep_timeout": cfg.lockstep_timeout}
 
 
 class _BitCounter:
@@ -196,6 +205,7 @@ def run_in_process(
             record=True,
             brake_on_exit=False,  # the robot has finished: nothing left to stop
             drives=cfg.drives,
+            **_waits(cfg),
         )
         robot = RobotNode(
             r_bus,
@@ -210,6 +220,7 @@ def run_in_process(
             drives=cfg.drives,
             wait_for_controller=DRIVES_START_TIMEOUT if with_drives else 0.0,
             model_error=cfg.model_error,
+            **_waits(cfg),
         )
         errors: list[BaseException] = []
 

@@ -42,6 +42,9 @@ METRICS = (
     "lockstep_timeouts",  # HIL: robot waits for commands that timed out (0 in sim)
 )
 
+#: Wall-clock wait (s) of each HIL node for the other before it gives up on lockstep.
+HIL_LOCKSTEP_TIMEOUT = 30.0
+
 #: Config sections a sweep does not record (the sweep sets the bus and the timing itself).
 _SKIP_SECTIONS = ("bus", "timing")
 
@@ -197,6 +200,8 @@ def _run_hil(task: Task) -> dict[str, Any]:
             bus={"interface": "virtual", "channel": f"hilbridge-sweep-{task.row_id}"},
             t_ss=task.t_ss,
             budget=1.0,  # lockstep: latency is not a result here; no overrun log spam
+            # a starved machine (a busy cluster node) must not push a run out of lockstep
+            lockstep_timeout=HIL_LOCKSTEP_TIMEOUT,
         )
     )
     samples = run.robot.samples
