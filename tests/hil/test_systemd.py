@@ -157,3 +157,100 @@ def test_deploy_guide_installs_what_the_units_run() -> None:
         assert p in guide or p.rsplit("/bin/", 1)[0] in guide, p
     for unit in ("can-up@.service", "hilbridge-controller@.service", "realtime.conf"):
         assert unit in guide
+
+
+# --------------------------------------------------------------------------- hardening
+# `systemd-analyze security --offline=yes`: the controller unit's exposure, systemd's own
+# figure, for the unit as docs/deploy.md installs it (the real-time drop-in included). It
+# was 5.3 before hardening; issue 17 asks for <= 2.0 with the CAN interface still reachable.
+# That the hardened unit still runs (READY, watchdog, SCHED_FIFO 40 from the drop-in, mlock)
+# is shown on the emulated arm64 board (tests/arm64/).
+
+EXPOSURE_LIMIT = 2.0
+
+
+def _exposure(root: Path, unit: str = "hilbridge-controller@can0.service") -> tuple[float, str]:
+    """systemd's overall exposure figure for ``unit`` under ``root``, and its whole table."""
+    res = subprocess.run(
+        ["systemd-analyze", "security", "--offline=yes", f"--root={root}", "--no-pager", unit],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", res.stdout)
+    assert m, f"no exposure figure in systemd-analyze's output:\n{res.stdout}\n{res.stderr}"
+    return float(m.group(1)), res.stdout
+
+
+@needs_systemd
+def test_controller_exposure_at_most_2(tmp_path: Path) -> None:
+    value, table = _exposure(_root(tmp_path))
+    print(f"\nsystemd-analyze security --offline=yes: controller exposure {value}")
+    assert value <= EXPOSURE_LIMIT, table
+
+
+@needs_systemd
+def test_exposure_check_can_fail(tmp_path: Path) -> None:
+    # the same unit without its capability, system-call and user restrictions scores worse
+    # than the limit: the figure read above is the unit's, not a constant
+    units = tmp_path / "units"
+    shutil.copytree(UNITS, units)
+    path = units / "hilbridge-controller@.service"
+    dropped = ("CapabilityBoundingSet=", "SystemCallFilter=", "PrivateUsers=")
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(line for line in lines if not line.startswith(dropped)))
+    value, _ = _exposure(_root(tmp_path, units))
+    assert value > EXPOSURE_LIMIT
+
+
+def test_hardening_keeps_can_reachable() -> None:
+    service = _parse(UNITS / "hilbridge-controller@.service")["Service"]
+    assert "PrivateNetwork" not in service  # the CAN interface is in the host's namespace
+    families = " ".join(service["RestrictAddressFamilies"]).split()
+    assert {"AF_CAN", "AF_UNIX"} <= set(families)  # CAN raw socket, the notify socket
+    assert not any(f.startswith("~") for f in families)  # an allow list
+    # no capability at all: the drop-in's scheduling is applied by systemd, not the program
+    assert service["CapabilityBoundingSet"] == [""]
+
+
+def _syscalls(*names: str) -> set[str]:
+    """The system calls of filter ``names`` (groups like @system-service expanded)."""
+    out: set[str] = set()
+    for name in names:
+        if not name.startswith("@"):
+            out.add(name)
+            continue
+        res = subprocess.run(
+            ["systemd-analyze", "syscall-filter", "--no-pager", name],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+        )
+        # "@group", "    # comment", then one call or @subgroup a line
+        for line in res.stdout.splitlines()[1:]:
+            word = line.strip()
+            if word.startswith("@"):
+                out |= _syscalls(word)
+            elif re.fullmatch(r"[a-z0-9_]+", word):
+                out.add(word)
+    return out
+
+
+@needs_systemd
+def test_system_call_filter_keeps_what_the_controller_uses() -> None:
+    service = _parse(UNITS / "hilbridge-controller@.service")["Service"]
+    allowed: set[str] = set()
+    denied: set[str] = set()
+    for entry in service["SystemCallFilter"]:
+        if entry.startswith("~"):
+            denied |= _syscalls(*entry[1:].split())
+        else:
+            allowed |= _syscalls(*entry.split())
+    usable = allowed - denied
+    # mlockall ([timing] mlock with the drop-in's LimitMEMLOCK), sockets, the notify socket
+    for call in ("mlockall", "socket", "bind", "sendmsg", "recvmsg", "sendto", "ppoll"):
+        assert call in usable, call
+    # raising its own priority or affinity is the drop-in's job (systemd, before exec)
+    for call in ("sched_setscheduler", "sched_setaffinity", "setrlimit"):
+        assert call not in usable, call
