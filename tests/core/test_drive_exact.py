@@ -98,6 +98,7 @@ def test_watchdog_trips_just_after_the_timeout_and_counts_once() -> None:
     s = u.state
     assert s.watchdog and s.fault and not s.enabled
     assert u.command(1.6, 2.0, 0.1) and not u.watchdog and u.trips == 1
+    assert u.check_watchdog(1.7) and u.trips == 2  # a second trip counts again
     fresh = unit()
     assert not fresh.check_watchdog(100.0) and fresh.trips == 0  # no command yet: not armed
 
