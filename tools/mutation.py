@@ -9,8 +9,15 @@ module, the tests that may kill its mutants in ``[tool.hilbridge.mutation.tests]
 module of that table, records how long each took, and prints per module: mutants killed
 (a test failed, or the mutant hung: timeout), survived, not covered by any selected test,
 the score ``killed / (total - skipped)`` and the survivors' names (``mutmut show NAME`` shows
-one, ``mutmut apply NAME`` writes it to the tree to debug). Mutants listed as equivalent are
-not generated at all: ``do_not_mutate_patterns`` in ``[tool.mutmut]``, each with its reason.
+one, ``mutmut apply NAME`` writes it to the tree to debug).
+
+Equivalent mutants (no test can kill them: the program behaves the same) are listed in
+``[tool.hilbridge.mutation.equivalent]``, one entry per mutant: its name, the mutated line and
+why it is equivalent. An entry counts only while mutmut's mutant of that name still contains
+that line (mutant numbers shift when a function changes: a stale entry is reported and the
+mutant counts as a survivor again). They are excluded from the score and listed apart.
+(mutmut itself only skips whole lines, ``# pragma: no mutate``, which would also drop the
+killable mutants of the same line.)
 
 Exit status 1 if a module scores below ``--min-score`` (default 90 %). Not in CI: a full
 run takes tens of minutes on two cores.
@@ -39,9 +46,52 @@ NO_TESTS = {5, 33}
 SKIPPED = {34}
 
 
-def modules() -> list[str]:
+def _config() -> dict[str, Any]:
     table = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    return list(table["tool"]["hilbridge"]["mutation"]["tests"])
+    config: dict[str, Any] = table["tool"]["hilbridge"]["mutation"]
+    return config
+
+
+def modules() -> list[str]:
+    return list(_config()["tests"])
+
+
+def equivalents() -> dict[str, dict[str, str]]:
+    """The equivalent-mutant table: name -> {"line": mutated line, "why": reason}."""
+    table: dict[str, dict[str, str]] = _config().get("equivalent", {})
+    return table
+
+
+def mutant_source(name: str) -> str | None:
+    """The source of mutmut's mutated function ``name`` (in mutants/src), None if absent."""
+    for sep in (".x\u01c1", ".x_"):
+        if sep in name:
+            module, func = name.split(sep, 1)
+            func = sep[1:] + func
+            break
+    else:
+        return None
+    base = MUTANTS / "src" / Path(*module.split("."))
+    path = base.with_suffix(".py") if base.with_suffix(".py").exists() else base / "__init__.py"
+    if not path.exists():
+        return None
+    lines = path.read_text().splitlines()
+    for i, line in enumerate(lines):
+        if line.lstrip().startswith(f"def {func}("):
+            indent = len(line) - len(line.lstrip())
+            body = [line]
+            for nxt in lines[i + 1 :]:
+                if nxt.strip() and len(nxt) - len(nxt.lstrip()) <= indent:
+                    break
+                body.append(nxt)
+            return "\n".join(body)
+    return None
+
+
+def equivalent_status(name: str, entry: dict[str, str]) -> bool:
+    """True if mutant ``name`` still holds the entry's mutated line (the entry applies)."""
+    source = mutant_source(name)
+    return source is not None and entry["line"].strip() in {x.strip() for x in source.splitlines()}
 
 
 def module_of(mutant: str, names: list[str]) -> str | None:
@@ -76,10 +126,18 @@ def run(module: str, max_children: int) -> tuple[float, int]:
 def table(names: list[str], times: dict[str, Any]) -> str:
     """The score table (markdown), with each module's last run time and load average."""
     lines = [
-        "| module | killed | survived | no tests | not run | total | score | run (s) | load |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| module | killed | survived | no tests | not run | equivalent | total | score "
+        "| run (s) | load |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
-    for module, codes in results(names).items():
+    equiv = equivalents()
+    for module, all_codes in results(names).items():
+        codes = {
+            m: c
+            for m, c in all_codes.items()
+            if not (m in equiv and c in SURVIVED | NO_TESTS and equivalent_status(m, equiv[m]))
+        }
+        n_equiv = len(all_codes) - len(codes)
         values = list(codes.values())
         killed = sum(1 for c in values if c in KILLED)
         survived = sum(1 for c in values if c in SURVIVED)
@@ -93,7 +151,7 @@ def table(names: list[str], times: dict[str, Any]) -> str:
         wall = f"{t['wall_s']:.0f}" if "wall_s" in t else "-"
         extra = f" ({other} suspicious)" if other else ""
         lines.append(
-            f"| {module} | {killed} | {survived}{extra} | {no_tests} | {not_run} | "
+            f"| {module} | {killed} | {survived}{extra} | {no_tests} | {not_run} | {n_equiv} | "
             f"{len(values) - skipped} | {score} | {wall} | {t.get('loadavg', '-')} |"
         )
     return "\n".join(lines)
@@ -122,17 +180,29 @@ def main(argv: list[str] | None = None) -> int:
             if rc != 0:
                 print(f"mutmut failed for {module} (exit {rc})", file=sys.stderr)
     print(table(names, times))
+    equiv = equivalents()
     low = []
     for module, codes in results(names).items():
-        counted = [c for c in codes.values() if c is not None and c not in SKIPPED]
+        applies = {m for m, c in codes.items() if m in equiv and equivalent_status(m, equiv[m])}
+        counted = [
+            c
+            for m, c in codes.items()
+            if c is not None and c not in SKIPPED and not (m in applies and c not in KILLED)
+        ]
         killed = sum(1 for c in counted if c in KILLED)
         if counted and 100 * killed / len(counted) < args.min_score:
             low.append(module)
-        survivors = sorted(m for m, c in codes.items() if c in SURVIVED | NO_TESTS)
+        survivors = sorted(
+            m for m, c in codes.items() if c in SURVIVED | NO_TESTS and m not in applies
+        )
         if survivors:
             print(f"\n{module}: {len(survivors)} not killed")
             for name in survivors:
-                print(f"  {name}")
+                note = " (stale equivalent entry)" if name in equiv else ""
+                print(f"  {name}{note}")
+        killed_equiv = sorted(m for m in applies if codes[m] in KILLED)
+        for name in killed_equiv:
+            print(f"  {name}: listed as equivalent but killed: remove the entry")
     if low:
         print(f"\nbelow {args.min_score:g} %: {', '.join(low)}")
     return 1 if low else 0

@@ -421,3 +421,126 @@ def test_backoff_defaults_and_exact_delays() -> None:
         ValueError, match=r"^backoff\.maximum: must be >= initial \(1\.0\), got 0\.5$"
     ):
         Backoff(initial=1.0, maximum=0.5)
+
+
+# -- found by mutation testing: each count restarts where the table says ---------------
+
+
+def _safe_stop_after(monitor: SafetyMonitor, n: int) -> None:
+    """``n`` valid frames (k = 0 .. n-1), then bus-off half a period later: SAFE_STOP."""
+    _tracking(monitor, n)
+    monitor.on_transport_fault((n - 0.5) * P, "bus_off")
+    assert monitor.state is SAFE_STOP
+    assert monitor.transitions[-1].reason == "transport: bus_off"
+
+
+def test_a_rejected_frame_between_on_time_frames_restarts_the_recovery_count() -> None:
+    monitor = SafetyMonitor(SafetyParams(recover_frames=3))
+    _safe_stop_after(monitor, 3)
+    assert monitor.on_position(3 * P, True) is SAFE_STOP  # streak 1
+    assert monitor.on_position(4 * P, True) is SAFE_STOP  # streak 2
+    monitor.on_position(4.5 * P, False)  # a corrupt frame in between: streak 0
+    got = [monitor.on_position(k * P, True) for k in (5, 6, 7)]  # on time w.r.t. 4 P
+    assert got == [SAFE_STOP, SAFE_STOP, TRACKING]
+
+
+def test_an_implausible_frame_between_on_time_frames_restarts_the_count() -> None:
+    monitor = SafetyMonitor(SafetyParams(recover_frames=2))
+    _tracking(monitor, 3)
+    assert monitor.on_implausible(2.5 * P, "jump") is SAFE_STOP
+    tr = monitor.transitions[-1]
+    assert (tr.t, tr.reason) == (2.5 * P, "implausible position: jump")
+    assert monitor.on_position(3 * P, True) is SAFE_STOP  # on time, but the count restarted
+    assert monitor.on_position(4 * P, True) is TRACKING
+
+
+def test_fault_burst_window_is_inclusive() -> None:
+    """Exactly representable times: the last of the burst exactly ``window`` after the first."""
+    p = SafetyParams(sensor_period=0.25, stale_periods=2, coast_periods=2, fault_burst=3)
+    monitor = SafetyMonitor(p)
+    monitor.on_position(0.0, True)
+    monitor.on_position(0.25, True)
+    for t in (1.0, 1.25):
+        monitor.on_transport_fault(t, "tx_full")
+    assert monitor.on_transport_fault(1.5, "tx_full") is SAFE_STOP  # 1.5 - 1.0 == 0.5 s
+
+
+def test_jump_reach_is_inclusive() -> None:
+    p = SafetyParams(sensor_period=0.25, max_speed=4.0, jump_margin=0.0)  # reach exactly 1 m
+    check = Plausibility(p)
+    check.check(0.0, 0.0)
+    assert check.check(1.0, 0.0) is None
+    assert check.check(2.0 + 1e-9, 0.0) == "jump"
+
+
+def test_reset_forgets_the_frozen_count_and_the_latch() -> None:
+    check = Plausibility(SafetyParams(frozen_frames=3))
+    for _ in range(3):
+        check.check(1.0, 1.0, v_cmd=1.0)
+    assert check.check(1.0, 1.0, v_cmd=1.0) == "frozen"  # latched
+    check.reset()
+    assert check.check(1.0, 1.0, v_cmd=1.0) is None  # no reference
+    assert check.check(1.0, 1.0, v_cmd=1.0) is None  # 2 identical
+    assert check.check(1.0, 1.0, v_cmd=1.0) == "frozen"  # 3 identical
+
+
+def test_a_position_without_a_commanded_speed_is_standing_still() -> None:
+    check = Plausibility(SafetyParams(frozen_frames=3))
+    assert all(check.check(1.0, 1.0) is None for _ in range(10))
+
+
+def test_ready_drives_reported_again_are_no_fault() -> None:
+    monitor = SafetyMonitor()
+    monitor.require_drives()
+    monitor.on_drives(0.0, True)
+    monitor.on_position(0.0, True)
+    assert monitor.on_drives(0.005, True) is TRACKING
+    monitor.on_position(P, False)
+    assert monitor.on_drives(0.015, True) is DEGRADED
+    assert monitor.drive_faults == {}
+
+
+def test_drive_fault_counts_recoveries_and_restarts_the_count() -> None:
+    p = SafetyParams(drive_recovery_interval=0.001, recover_frames=3)
+    monitor = SafetyMonitor(p)
+    monitor.require_drives()
+    monitor.on_drives(0.0, True)
+    _tracking(monitor, 6)
+    monitor.on_drive_fault(5.5 * P, "FL traction (node 1): emcy: EMCY 0x2310")
+    monitor.on_drive_fault(5.6 * P, "FR traction (node 3): emcy: EMCY 0x2310")
+    assert monitor.drive_faults == {"emcy": 2}
+    assert not monitor.request_recovery(5.6 * P + 0.0005)
+    assert not monitor.request_recovery(5.6 * P + 0.0009)
+    assert monitor.recoveries_refused == 2
+    assert monitor.request_recovery(5.6 * P + 0.001)
+    assert monitor.drive_latched is False and monitor.recoveries == 1
+    monitor.on_drives(5.8 * P, True)
+    # three valid frames after the fault, on time from the last one before it
+    got = [monitor.on_position(k * P, True) for k in (6, 7, 8)]
+    assert got == [SAFE_STOP, SAFE_STOP, TRACKING]
+    monitor.on_drive_fault(8.5 * P, "x: fault_bit: y")
+    assert monitor.request_recovery(8.5 * P + 0.001) and monitor.recoveries == 2
+
+
+def test_a_fresh_monitor_reports_no_latch_and_readiness_without_a_backend() -> None:
+    monitor = SafetyMonitor()
+    assert monitor.drive_latched is False
+    _tracking(monitor, 2)
+    # no backend required: the drives count as ready, so "not ready" is a fault too
+    assert monitor.on_drives(0.015, False) is SAFE_STOP
+    assert monitor.transitions[-1].reason == "drive: drives not ready"
+
+
+def test_stale_boundary_exact_and_the_reported_age() -> None:
+    p = SafetyParams(sensor_period=0.25, stale_periods=2, coast_periods=2)
+    monitor = SafetyMonitor(p)
+    monitor.on_position(0.0, True)
+    limit = 2 * 0.25 * (1.0 + 1e-9)
+    assert monitor.on_tick(limit) is DEGRADED  # exactly at the limit: not yet stale
+    assert monitor.on_tick(0.75) is SAFE_STOP
+    assert monitor.transitions[-1].reason == "sensor stale: 750.0 ms"
+
+
+def test_frozen_frames_message_names_the_field() -> None:
+    with pytest.raises(ValueError, match=r"^safety\.frozen_frames: must be an integer >= 0"):
+        SafetyParams(frozen_frames=-1)
