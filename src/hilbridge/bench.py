@@ -540,11 +540,7 @@ t_main = time.monotonic()
 for name in filter(None, sys.argv[4].split(",")):
     sys.modules[name] = None  # emulate an install without this optional package
 t0 = time.perf_counter()
-try:
-    import hilbridge.commands.controller  # the command's own imports, if it exists
-except ModuleNotFoundError as exc:
-    if exc.name != "hilbridge.commands.controller":
-        raise
+import hilbridge.commands.controller  # the command's own imports
 from hilbridge import transport
 from hilbridge.codec import Codec, PositionFrame, WheelCommandFrame
 from hilbridge.config import load_config

@@ -39,6 +39,7 @@ import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from hilbridge.core.safety import ControllerState
+from hilbridge.errors import HilbridgeError
 
 _fast_crc8: Callable[[bytes], int] | None
 try:  # optional compiled CRC-8H2F (same polynomial/init/xorout as crccheck.Crc8Autosar)
@@ -109,7 +110,7 @@ class DriveUnit(IntEnum):
     RR = 3
 
 
-class CodecError(Exception):
+class CodecError(HilbridgeError):
     """The DBC cannot be found or does not define the frames the codec needs."""
 
 

@@ -48,6 +48,7 @@ from hilbridge.core.model_error import ModelError
 from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError
 from hilbridge.core.safety import SafetyParams
 from hilbridge.drives.config import DrivesConfig
+from hilbridge.errors import HilbridgeError
 
 __all__ = [
     "BusParams",
@@ -68,7 +69,7 @@ __all__ = [
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class ConfigError(HilbridgeError, ValueError):
     """A configuration that cannot be loaded.
 
     Parameters

@@ -33,7 +33,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-import enum
 import gzip
 import hashlib
 import json
@@ -56,6 +55,9 @@ from typing import IO, Any, cast
 import can
 import can.io.blf
 import can.io.player
+
+from hilbridge.errors import HilbridgeError
+from hilbridge.jsonable import jsonable
 
 __all__ = [
     "SIDECAR_SCHEMA",
@@ -81,7 +83,7 @@ _PACKAGES = ("hilbridge", "python-can", "cantools", "numpy", "scipy", "filterpy"
 _TEXT_SUFFIXES = (".asc", ".log", ".trc", ".csv")
 
 
-class LogError(ValueError):
+class LogError(HilbridgeError, ValueError):
     """A log (or its sidecar) cannot be written or read.
 
     ``str(err)`` reads ``"PATH: WHERE: what went wrong"``; ``where`` is e.g. ``"line 12"``,
@@ -123,33 +125,6 @@ def package_versions() -> dict[str, str | None]:
         except importlib_metadata.PackageNotFoundError:
             versions[name] = None
     return versions
-
-
-def _jsonable(value: Any) -> Any:
-    """Convert metadata to plain JSON: dataclasses, enums, paths, numpy scalars, tuples."""
-    # same shape as hilbridge.config.to_mapping, so a config in the sidecar loads back
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {
-            f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value) if f.init
-        }
-    if isinstance(value, enum.Enum):
-        return value.name.lower()
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, set, frozenset)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, os.PathLike):
-        return os.fspath(value)
-    if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
-        return value
-    if isinstance(value, float):
-        # strict JSON has no NaN/inf: keep them readable as strings
-        return value if math.isfinite(value) else repr(value)
-    if hasattr(value, "item"):  # numpy scalar
-        return _jsonable(value.item())
-    if hasattr(value, "tolist"):  # numpy array
-        return _jsonable(value.tolist())
-    return repr(value)
 
 
 def _write_json_atomic(path: Path, data: dict[str, Any], mode: int = 0o644) -> None:
@@ -257,7 +232,7 @@ class RunLog:
             "argv": list(sys.argv),
             "versions": package_versions(),
             "dbc": self._dbc,
-            "run": _jsonable(meta),
+            "run": jsonable(meta, non_finite=repr),
         }
         try:
             self._writer = can.Logger(self.path, **_writer_kwargs(suffix))

@@ -56,6 +56,7 @@ from hilbridge.core.params import ControllerParams
 from hilbridge.core.safety import SafetyParams
 from hilbridge.drives.base import Drives, drives_class
 from hilbridge.drives.config import DrivesConfig
+from hilbridge.errors import HilbridgeError
 from hilbridge.logs import dbc_sha256
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.sdnotify import SystemdNotifier
@@ -74,7 +75,7 @@ __all__ = [
 ]
 
 
-class RerunError(ValueError):
+class RerunError(HilbridgeError, ValueError):
     """The log cannot be re-run (no position frames, unusable sidecar, ...)."""
 
 

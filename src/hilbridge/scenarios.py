@@ -39,7 +39,7 @@ import can
 
 from hilbridge.codec import Codec, WheelCommandFrame
 from hilbridge.core.drive import DriveParams, RobotParams
-from hilbridge.core.params import ControllerParams, NoiseParams
+from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError, check_positive
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
 from hilbridge.faults import FaultRule, FaultScript, FaultyBus, ReopeningBus
@@ -119,7 +119,7 @@ class Scenario:
 
     def __post_init__(self) -> None:
         if self.stop_measure not in ("commands", "drives", "state"):
-            raise ValueError(f"stop_measure: unknown {self.stop_measure!r}")
+            raise ParameterError("stop_measure", f"unknown {self.stop_measure!r}")
 
 
 POS = 0x110  # Position (DBC BO_ 272)
@@ -297,11 +297,9 @@ class SuiteConfig:
 
     def __post_init__(self) -> None:
         for name in ("start", "settle", "tail", "persistent_s", "rms_factor"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"scenarios.{name}: must be finite and > 0, got {value}")
+            check_positive(f"scenarios.{name}", getattr(self, name))
         if not (isinstance(self.polls, int) and self.polls >= 1):
-            raise ValueError(f"scenarios.polls: must be an integer >= 1, got {self.polls!r}")
+            raise ParameterError("scenarios.polls", f"must be an integer >= 1, got {self.polls!r}")
 
     @property
     def period(self) -> float:
@@ -760,7 +758,9 @@ def run_suite(
     selected = list(by_name) if names is None else list(names)
     unknown = [n for n in selected if n not in by_name]
     if unknown:
-        raise ValueError(f"unknown scenario(s): {', '.join(unknown)}; known: {', '.join(by_name)}")
+        raise ParameterError(
+            "scenarios", f"unknown: {', '.join(unknown)}; known: {', '.join(by_name)}"
+        )
     scenarios = [by_name[n] for n in selected]
     base = baseline(cfg, scenarios)
     results = []

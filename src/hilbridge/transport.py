@@ -26,12 +26,23 @@ import can
 import can.cli
 import can.util
 
+from hilbridge.errors import HilbridgeError
+
 log = logging.getLogger(__name__)
 
 #: Channel used by the in-process ``virtual`` fallback.
 VIRTUAL_CHANNEL = "hilbridge"
 #: SocketCAN interface used when it exists.
 VCAN_CHANNEL = "vcan0"
+
+
+class BusError(HilbridgeError, can.CanInitializationError):
+    """A bus cannot be opened; the message names interface and channel.
+
+    A :class:`can.CanInitializationError` too, so code that handles python-can's errors
+    handles it.
+    """
+
 
 _BUS_KEYS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "can_filters", "timing")
 
@@ -151,7 +162,7 @@ def open_bus(**kwargs: Any) -> can.BusABC:
 
     Raises
     ------
-    can.CanInitializationError
+    BusError
         If the interface cannot be opened (the message names interface and channel; the
         backend's exception is the ``__cause__``).
     """
@@ -160,7 +171,7 @@ def open_bus(**kwargs: Any) -> can.BusABC:
         return can.Bus(**resolved)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         # python-can's own errors (e.g. "Unknown interface type") do not say which bus
-        raise can.CanInitializationError(
+        raise BusError(
             f"cannot open CAN bus {describe(resolved)}: {exc}",
             getattr(exc, "error_code", None) if isinstance(exc, can.CanError) else None,
         ) from exc

@@ -17,7 +17,7 @@ def test_bench_without_a_required_package_is_a_one_line_error(
     assert cli([*argv, "--without", "numpy"]) == 1
     captured = capsys.readouterr()
     assert captured.out == ""
-    assert captured.err.startswith("hilbridge bench: ModuleNotFoundError: ")
+    assert captured.err.startswith("hilbridge bench: error: ModuleNotFoundError: ")
     assert len(captured.err.strip().splitlines()) == 1
 
 

@@ -23,7 +23,7 @@ def test_command_table_and_bad_args(capsys: pytest.CaptureFixture[str]) -> None:
     assert "total" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["busload", "--rate", "-1"])
-    assert main(["busload", "--dbc", "/nonexistent.dbc"]) == 1
+    assert main(["busload", "--dbc", "/nonexistent.dbc"]) == 2
 
 
 def test_command_fd_message_in_dbc_is_a_one_line_error(
@@ -33,6 +33,6 @@ def test_command_fd_message_in_dbc_is_a_one_line_error(
     extra = 'BO_ 1000 BigFd: 64 ROBOT\n SG_ A : 0|8@1+ (1,0) [0|255] "" CONTROLLER\n\n'
     dbc = tmp_path / "fd.dbc"
     dbc.write_text(text.replace('CM_ "hilbridge CAN', extra + 'CM_ "hilbridge CAN', 1))
-    assert main(["busload", "--dbc", str(dbc)]) == 1
+    assert main(["busload", "--dbc", str(dbc)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "fd.dbc" in err[0] and "BigFd (ID 0x3E8)" in err[0], err

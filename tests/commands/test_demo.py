@@ -105,7 +105,7 @@ def test_bad_numeric_options_are_one_line_errors(
     rc = main([*argv, "--out", str(tmp_path)] if argv[0] == "demo" else argv)
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith(f"hilbridge: error: {flag}"), err
+    assert len(err) == 1 and err[0].startswith(f"hilbridge {argv[0]}: error: {flag}"), err
 
 
 def test_demo_bus_load_is_a_fraction_of_the_bus_bitrate(
@@ -127,5 +127,5 @@ def test_demo_unusable_out_dir_fails_before_the_run(
     rc = main([*argv, "--out", str(blocker / "out"), "-i", "virtual", "-c", channel])
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("hilbridge: error: --out"), err
+    assert len(err) == 1 and err[0].startswith("hilbridge demo: error: --out"), err
     assert not (tmp_path / "run.asc").exists()  # nothing was run

@@ -79,7 +79,7 @@ def test_broken_log_sends_nothing(
     write_log(path)
     text = path.read_text()
     path.write_text(text[: len(text) // 2 + 7])
-    assert cli(["replay", str(path), "--fast", *BUS]) == 1
+    assert cli(["replay", str(path), "--fast", *BUS]) == 2
     err = capsys.readouterr().err
     assert str(path) in err and "line" in err and "--partial" in err
     assert drain(rx) == []
@@ -92,7 +92,7 @@ def test_empty_selection(
 ) -> None:
     path = tmp_path / "run.log"
     write_log(path)
-    assert cli(["replay", str(path), "--only", "0x7FF", *BUS]) == 1
+    assert cli(["replay", str(path), "--only", "0x7FF", *BUS]) == 2
     assert "no frames" in capsys.readouterr().err
 
 

@@ -142,7 +142,7 @@ def test_malformed_sidecar_is_a_one_line_error(
     extra = ["-o", str(tmp_path / "rep"), "--no-plots"] if command == "report" else []
     assert cli([command, str(path), *extra]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"hilbridge {command}: {path}: ") and words in err
+    assert err.startswith(f"hilbridge {command}: error: {path}: ") and words in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "rep").exists()
 
@@ -155,7 +155,7 @@ def test_report_into_an_existing_file_is_a_one_line_error(
     target.write_text("keep me")
     assert cli(["report", str(path), "-o", str(target), "--no-plots"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"hilbridge report: {target}: cannot write the report")
+    assert err.startswith(f"hilbridge report: error: {target}: cannot write the report")
     assert target.read_text() == "keep me"
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".taken.")] == []
 

@@ -59,16 +59,16 @@ def test_sim_plot_and_paper_figures(tmp_path: Path, capsys: pytest.CaptureFixtur
 def test_sim_unwritable_outputs_are_one_line_errors(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """A bad --plot / --paper-figures path: exit 1 with the path named, the metrics kept."""
+    """A bad --plot / --paper-figures path: exit 2 with the path named, the metrics kept."""
     bad = tmp_path / "no" / "such" / "dir" / "run.png"
-    assert main(["sim", "--duration", "1", "--json", "--plot", str(bad)]) == 1
+    assert main(["sim", "--duration", "1", "--json", "--plot", str(bad)]) == 2
     cap = capsys.readouterr()
     assert json.loads(cap.out)["duration"] == 1.0  # the result was printed first
     assert cap.err.startswith("hilbridge sim: error: --plot ") and str(bad) in cap.err
     assert "Traceback" not in cap.err
-    assert main(["sim", "--duration", "1", "--plot", str(tmp_path / "run.xyz")]) == 1
+    assert main(["sim", "--duration", "1", "--plot", str(tmp_path / "run.xyz")]) == 2
     assert "xyz" in capsys.readouterr().err
     a_file = tmp_path / "file.txt"
     a_file.write_text("x")
-    assert main(["sim", "--duration", "1", "--paper-figures", str(a_file)]) == 1
+    assert main(["sim", "--duration", "1", "--paper-figures", str(a_file)]) == 2
     assert capsys.readouterr().err.startswith("hilbridge sim: error: --paper-figures ")

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Any
+
+from hilbridge.errors import CheckFailedError, CommandError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -71,19 +72,11 @@ def run(args: argparse.Namespace) -> int:
     import subprocess
 
     from hilbridge.bench import format_report, measure_breakdown, run_bench
-    from hilbridge.config import ConfigError, apply_timing, load_config
+    from hilbridge.config import apply_timing, load_config
 
     if args.samples < 1 or args.warmup < 0 or args.startup_runs < 0:
-        print(
-            "hilbridge bench: --samples must be >= 1, --warmup and --startup-runs >= 0",
-            file=sys.stderr,
-        )
-        return 2
-    try:
-        config = load_config(args.config)
-    except ConfigError as exc:
-        print(f"hilbridge bench: {exc}", file=sys.stderr)
-        return 1
+        raise CommandError("--samples must be >= 1, --warmup and --startup-runs >= 0")
+    config = load_config(args.config)
     applied = apply_timing(config.timing) if args.apply_timing else []
     try:
         result = run_bench(
@@ -97,8 +90,7 @@ def run(args: argparse.Namespace) -> int:
             without=args.without,
         )
     except (RuntimeError, subprocess.TimeoutExpired) as exc:  # the start-up child failed
-        print(f"hilbridge bench: {str(exc).strip().splitlines()[-1]}", file=sys.stderr)
-        return 1
+        raise CheckFailedError(str(exc).strip().splitlines()[-1]) from exc
     result["timing_applied"] = applied
     if args.breakdown:
         result.update(measure_breakdown(config, samples=min(args.samples, 5_000)))

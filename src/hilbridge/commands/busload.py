@@ -6,6 +6,8 @@ import argparse
 import math
 from typing import Any
 
+from hilbridge.errors import CommandError
+
 
 def _positive_int(text: str) -> int:
     try:
@@ -56,24 +58,18 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the bus-load table (or JSON); exit 0, or 1 if the DBC cannot be loaded or has
+    """Print the bus-load table (or JSON); exit 0, or 2 if the DBC cannot be loaded or has
     a message the classic-CAN budget cannot take."""
     import json
-    import sys
 
     from hilbridge.busload import bus_load, format_table
-    from hilbridge.codec import Codec, CodecError
+    from hilbridge.codec import Codec
 
-    try:
-        codec = Codec(args.dbc)
-    except CodecError as exc:
-        print(f"hilbridge busload: {exc}", file=sys.stderr)
-        return 1
+    codec = Codec(args.dbc)
     try:
         result = bus_load(codec.message_info(), bitrate=args.bitrate, rate_hz=args.rate)
     except ValueError as exc:  # e.g. a CAN FD message (DLC > 8) in a user's DBC
-        print(f"hilbridge busload: {codec.dbc_path}: {exc}", file=sys.stderr)
-        return 1
+        raise CommandError(f"{codec.dbc_path}: {exc}") from exc
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:

@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Any
 
+from hilbridge.errors import CheckFailedError
+
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``hilbridge config``."""
@@ -37,7 +39,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``hilbridge config``; returns the exit code (0 ok, 1 invalid configuration)."""
+    """Run ``hilbridge config``; 0 ok; ``--check`` of an invalid file: 1, ``--show``: 2."""
     from hilbridge.config import ConfigError, config_from_args, default_toml
 
     if args.default:
@@ -47,8 +49,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = config_from_args(argparse.Namespace(config=path, config_set=args.config_set))
     except ConfigError as exc:
-        print(f"hilbridge config: {exc}", file=sys.stderr)
-        return 1
+        if args.check:
+            raise CheckFailedError(str(exc)) from exc
+        raise
     if args.show:
         sys.stdout.write(default_toml(config))
     else:

@@ -19,17 +19,16 @@ import threading
 import time
 from typing import Any
 
-from hilbridge.commands.demo import (
-    CommandError,
+from hilbridge.commands.common import (
     add_common_arguments,
     bus_kwargs,
     check_options,
-    fail,
     install_stop_handlers,
     load_run_config,
     node_io,
     print_json,
     timing_mode,
+    warn,
 )
 
 
@@ -57,51 +56,44 @@ def add_subparser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the controller node; returns the exit status."""
     t_start = time.perf_counter()
-    from hilbridge.config import ConfigError, apply_timing
+    from hilbridge.config import apply_timing
 
-    try:
-        config = load_run_config(args)
-    except (ConfigError, ValueError) as exc:
-        return fail(str(exc))
+    config = load_run_config(args)
 
     from hilbridge.nodes.controller import ControllerNode
     from hilbridge.transport import describe, open_bus
 
-    if (error := check_options(args)) is not None:
-        return fail(error)
+    check_options(args)
     kwargs = bus_kwargs(args, config)
     mode = timing_mode(args, config, kwargs)
     if kwargs.get("interface") == "virtual":
-        print(
-            "hilbridge: warning: the virtual bus is in-process only; nothing outside this "
-            "process can reach the controller (use `hilbridge demo`, or -i socketcan)",
-            file=sys.stderr,
+        warn(
+            "controller",
+            "the virtual bus is in-process only; nothing outside this process can reach the "
+            "controller (use `hilbridge demo`, or -i socketcan)",
         )
     applied = apply_timing(config.timing)
     stop = threading.Event()
     interrupted = install_stop_handlers(stop)
-    try:
-        with node_io(args, config, "controller", kwargs, mode) as io:
-            node = ControllerNode(
-                io.bus,
-                config.controller,
-                config.safety,
-                codec=io.codec,
-                listeners=[io.run_log] if io.run_log is not None else [],
-                lockstep=mode == "lockstep",
-                budget=None if args.budget_ms is None else args.budget_ms / 1e3,
-                reopen=lambda: open_bus(**kwargs),
-                lockstep_timeout=args.lockstep_timeout,
-                drives=config.drives,
-            )
-            startup = time.perf_counter() - t_start
-            try:
-                summary = node.run(stop, duration=args.duration)
-            finally:
-                if node.endpoint.bus is not io.bus:
-                    node.endpoint.bus.shutdown()  # reopened after a bus failure
-    except CommandError as exc:
-        return fail(str(exc))
+    with node_io(args, config, "controller", kwargs, mode) as io:
+        node = ControllerNode(
+            io.bus,
+            config.controller,
+            config.safety,
+            codec=io.codec,
+            listeners=[io.run_log] if io.run_log is not None else [],
+            lockstep=mode == "lockstep",
+            budget=None if args.budget_ms is None else args.budget_ms / 1e3,
+            reopen=lambda: open_bus(**kwargs),
+            lockstep_timeout=args.lockstep_timeout,
+            drives=config.drives,
+        )
+        startup = time.perf_counter() - t_start
+        try:
+            summary = node.run(stop, duration=args.duration)
+        finally:
+            if node.endpoint.bus is not io.bus:
+                node.endpoint.bus.shutdown()  # reopened after a bus failure
     status = io.status
     summary.update(
         {

@@ -25,6 +25,8 @@ import sys
 import threading
 from typing import Any
 
+from hilbridge.errors import CommandError
+
 _FLAGS = (
     ("drop", "ID:P", "drop frames with probability P"),
     ("burst", "ID:P:LEN", "with probability P per frame, drop LEN frames in a row"),
@@ -130,27 +132,19 @@ def run(args: argparse.Namespace) -> int:
     """Run the proxy until --duration or Ctrl-C; 0 on a clean stop."""
     import can
 
-    from hilbridge.core.params import ParameterError
     from hilbridge.faults import run_proxy
     from hilbridge.transport import describe, open_bus, resolve_bus_kwargs
 
-    try:
-        script_ab, script_ba = _scripts(args)
-    except ParameterError as exc:
-        print(f"hilbridge faults: {exc}", file=sys.stderr)
-        return 2
+    script_ab, script_ba = _scripts(args)
     kw_a, kw_b = _bus_kwargs(args, "a"), _bus_kwargs(args, "b")
     if "channel" not in kw_a or "channel" not in kw_b:
-        print("hilbridge faults: give both --a-channel and --b-channel", file=sys.stderr)
-        return 2
+        raise CommandError("give both --a-channel and --b-channel")
     res_a, res_b = resolve_bus_kwargs(kw_a), resolve_bus_kwargs(kw_b)
     if describe(res_a) == describe(res_b):
-        print(
-            f"hilbridge faults: bus a and bus b are the same ({describe(res_a)}): "
-            "the proxy would forward its own frames",
-            file=sys.stderr,
+        raise CommandError(
+            f"bus a and bus b are the same ({describe(res_a)}): "
+            "the proxy would forward its own frames"
         )
-        return 2
     buses: list[can.BusABC] = []
     stop = threading.Event()
     try:
@@ -162,9 +156,6 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         proxy = run_proxy(buses[0], buses[1], script_ab, script_ba, stop, args.duration)
-    except can.CanError as exc:
-        print(f"hilbridge faults: {exc}", file=sys.stderr)
-        return 1
     finally:
         for bus in buses:
             bus.shutdown()

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from hilbridge.errors import CheckFailedError
+
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``idplan``."""
@@ -35,27 +37,21 @@ def add_subparser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print the plan; exit 0, 1 on an overlap, 2 on a bad configuration."""
     import json
-    import sys
 
     from hilbridge.busload import bus_load
-    from hilbridge.codec import Codec, CodecError
-    from hilbridge.config import ConfigError, config_from_args
+    from hilbridge.codec import Codec
+    from hilbridge.config import config_from_args
     from hilbridge.drives.plan import check_plan, plan_messages
     from hilbridge.idplan import IdPlanError
 
-    try:
-        dotted = {} if args.drives is None else {"drives.protocol": args.drives}
-        config = config_from_args(args, **dotted)
-        codec = Codec()
-    except (ConfigError, CodecError, ValueError) as exc:
-        print(f"hilbridge idplan: {exc}", file=sys.stderr)
-        return 2
+    dotted = {} if args.drives is None else {"drives.protocol": args.drives}
+    config = config_from_args(args, **dotted)
+    codec = Codec()
     drives = config.drives
     try:
         owner = check_plan(drives, codec)
-    except IdPlanError as exc:
-        print(f"hilbridge idplan: {exc}", file=sys.stderr)
-        return 1
+    except IdPlanError as exc:  # the check this command is for failed
+        raise CheckFailedError(str(exc)) from exc
     rate = config.controller.rate_hz
     msgs = plan_messages(drives, codec, rate)
     loads = {bps: bus_load(msgs, bitrate=bps, rate_hz=rate) for bps in (500_000, 1_000_000)}

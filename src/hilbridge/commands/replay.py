@@ -11,6 +11,9 @@ import argparse
 import sys
 from typing import Any
 
+from hilbridge.commands.common import warn
+from hilbridge.errors import CommandError
+
 
 def parse_ids(text: str) -> frozenset[int]:
     """Parse ``"0x100,0x201-0x204,512"`` into a set of arbitration ids.
@@ -105,7 +108,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Replay ``args.log``; return 0 when every selected frame was sent."""
+    """Replay ``args.log``; 0 when every selected frame was sent, 1 on send errors."""
     import can
 
     from hilbridge import transport
@@ -114,12 +117,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         contents = read_log(args.log, partial=args.partial)
     except LogError as exc:
-        print(f"hilbridge replay: {exc}", file=sys.stderr)
+        hint = ""
         if exc.where and not exc.where.startswith("byte offset 0"):
-            print("(use --partial to play the frames before the break)", file=sys.stderr)
-        return 1
+            hint = " (--partial: play the frames before the break)"
+        raise CommandError(str(exc) + hint) from exc
     if contents.problem and not contents.complete:
-        print(f"hilbridge replay: warning: {contents.problem}", file=sys.stderr)
+        warn("replay", contents.problem)
 
     selected = [
         m
@@ -128,8 +131,7 @@ def run(args: argparse.Namespace) -> int:
         and (args.error_frames or not m.is_error_frame)
     ]
     if not selected:
-        print(f"hilbridge replay: {args.log}: no frames to play", file=sys.stderr)
-        return 1
+        raise CommandError(f"{args.log}: no frames to play")
     t0 = selected[0].timestamp
     span = selected[-1].timestamp - t0  # of the log, before --speed scales it
     for m in selected:
@@ -140,11 +142,7 @@ def run(args: argparse.Namespace) -> int:
     sync = can.MessageSync(selected, timestamps=not args.fast, gap=0.0, skip=args.skip)
     sent = errors = 0
     first_error: str | None = None
-    try:
-        bus = transport.bus_from_args(args)
-    except (can.CanError, OSError, ValueError) as exc:
-        print(f"hilbridge replay: {exc}", file=sys.stderr)
-        return 1
+    bus = transport.bus_from_args(args)
     with bus, _progress(len(selected), args.quiet or args.fast and len(selected) < 1000) as bar:
         for msg in sync:
             try:

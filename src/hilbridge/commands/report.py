@@ -17,8 +17,9 @@ into DIR at the end: a log that cannot be read leaves DIR untouched.
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
+
+from hilbridge.errors import CommandError, HilbridgeError
 
 __all__ = ["add_subparser", "run"]
 
@@ -58,11 +59,6 @@ def add_subparser(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _fail(message: str) -> int:
-    print(f"hilbridge report: {message}", file=sys.stderr)
-    return 2
-
-
 def run(args: argparse.Namespace) -> int:
     """Write the report of ``args.log``; 0 on success, 2 if the log cannot be reported."""
     import dataclasses
@@ -71,9 +67,7 @@ def run(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
-    from hilbridge.codec import CodecError
     from hilbridge.logs import LogError, load_sidecar, read_log
-    from hilbridge.rerun import RerunError
 
     log_path = Path(args.log)
     out = Path(args.out) if args.out else log_path.with_name(log_path.name + "-report")
@@ -81,24 +75,21 @@ def run(args: argparse.Namespace) -> int:
         contents = read_log(log_path, partial=args.partial)
     except LogError as exc:
         hint = " (--partial: report on the frames before the break)" if exc.where else ""
-        return _fail(str(exc) + hint)
+        raise CommandError(str(exc) + hint) from exc
     if not contents.messages:
-        return _fail(f"{log_path}: the log holds no frames: nothing to report")
+        raise CommandError(f"{log_path}: the log holds no frames: nothing to report")
     if args.sidecar:
-        try:
-            contents = dataclasses.replace(contents, sidecar=load_sidecar(args.sidecar))
-        except LogError as exc:
-            return _fail(str(exc))
+        contents = dataclasses.replace(contents, sidecar=load_sidecar(args.sidecar))
     try:
         data = decode_log(contents, args.dbc)
-    except (RerunError, CodecError) as exc:
-        return _fail(f"{log_path}: {exc}")
+    except HilbridgeError as exc:  # a DBC that cannot be used, or not the log's
+        raise CommandError(f"{log_path}: {exc}") from exc
 
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     except OSError as exc:
-        return _fail(f"{out}: cannot create the report directory: {exc}")
+        raise CommandError(f"{out}: cannot create the report directory: {exc}") from exc
     try:
         files = ["frames.csv", "signals.csv"]
         write_csvs(data, tmp)
@@ -112,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         for name in files:
             os.replace(tmp / name, out / name)  # each file appears whole
     except OSError as exc:
-        return _fail(f"{out}: cannot write the report: {exc}")
+        raise CommandError(f"{out}: cannot write the report: {exc}") from exc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"report of {log_path}: {', '.join(files)} in {out}")

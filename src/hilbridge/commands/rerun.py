@@ -14,12 +14,10 @@ mismatches, 2 when the log cannot be re-run.
 from __future__ import annotations
 
 import argparse
-import json
-import math
-import sys
 from typing import Any
 
-CONTROLLERS = ("smc", "dfl", "pid")
+from hilbridge.commands.common import CONTROLLERS, print_json, warn
+from hilbridge.errors import CommandError, HilbridgeError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -59,28 +57,11 @@ def add_subparser(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _fail(message: str) -> int:
-    print(f"hilbridge rerun: {message}", file=sys.stderr)
-    return 2
-
-
-def _strict(value: Any) -> Any:
-    """Non-finite floats -> None, so the JSON is strict."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _strict(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_strict(v) for v in value]
-    return value
-
-
 def run(args: argparse.Namespace) -> int:
     """Re-run ``args.log``; see the module docstring for the exit status."""
     import dataclasses
 
-    from hilbridge.codec import CodecError
-    from hilbridge.config import ConfigError, config_from_args
+    from hilbridge.config import config_from_args
     from hilbridge.logs import LogError, load_sidecar, read_log
     from hilbridge.rerun import RerunError, RerunSetup, rerun, setup_from_sidecar
 
@@ -88,28 +69,20 @@ def run(args: argparse.Namespace) -> int:
         contents = read_log(args.log, partial=args.partial)
     except LogError as exc:
         hint = " (--partial: re-run the frames before the break)" if exc.where else ""
-        return _fail(str(exc) + hint)
+        raise CommandError(str(exc) + hint) from exc
     if not contents.complete and contents.problem:
-        print(f"hilbridge rerun: warning: {args.log}: {contents.problem}", file=sys.stderr)
+        warn("rerun", f"{args.log}: {contents.problem}")
     if not contents.messages:
-        return _fail(f"{args.log}: the log holds no frames")
-    sidecar = contents.sidecar
-    if args.sidecar:
-        try:
-            sidecar = load_sidecar(args.sidecar)
-        except LogError as exc:
-            return _fail(str(exc))
+        raise CommandError(f"{args.log}: the log holds no frames")
+    sidecar = load_sidecar(args.sidecar) if args.sidecar else contents.sidecar
     try:
         recorded = setup_from_sidecar(sidecar)
     except RerunError as exc:
-        return _fail(f"{args.log}: {exc}")
+        raise RerunError(f"{args.log}: {exc}") from exc
 
     setup = recorded
     if args.config or args.config_set:
-        try:
-            config = config_from_args(args)
-        except ConfigError as exc:
-            return _fail(str(exc))
+        config = config_from_args(args)
         setup = RerunSetup(config.controller, config.safety, recorded.lockstep, "--config")
     if args.controller is not None:
         params = dataclasses.replace(setup.params, controller=args.controller)
@@ -118,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         result = rerun(contents.messages, setup, dbc_path=args.dbc, sidecar=sidecar)
-    except (RerunError, CodecError) as exc:
-        return _fail(f"{args.log}: {exc}")
+    except HilbridgeError as exc:  # a DBC that cannot be used, or not the log's
+        raise CommandError(f"{args.log}: {exc}") from exc
 
     out: dict[str, Any] = {
         "log": str(args.log),
@@ -132,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         **result.as_dict(),
     }
     if args.json:
-        print(json.dumps(_strict(out)))
+        print_json(out)
     else:
         print(_text(out, result))
     if not exact:

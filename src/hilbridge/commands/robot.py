@@ -20,12 +20,10 @@ import sys
 import threading
 from typing import Any
 
-from hilbridge.commands.demo import (
-    CommandError,
+from hilbridge.commands.common import (
     add_common_arguments,
     bus_kwargs,
     check_options,
-    fail,
     install_stop_handlers,
     load_run_config,
     node_io,
@@ -63,45 +61,36 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the virtual robot; returns the exit status."""
-    from hilbridge.config import ConfigError
-
-    try:
-        config = load_run_config(args)
-    except (ConfigError, ValueError) as exc:
-        return fail(str(exc))
+    config = load_run_config(args)
 
     from hilbridge.core.trajectory import make_trajectory
     from hilbridge.nodes.robot import RobotNode
     from hilbridge.transport import describe
 
-    if (error := check_options(args)) is not None:
-        return fail(error)
+    check_options(args)
     kwargs = bus_kwargs(args, config)
     mode = timing_mode(args, config, kwargs)
     lockstep = mode == "lockstep"
     wait = args.wait_controller if args.wait_controller is not None else (10.0 if lockstep else 0.0)
     stop = threading.Event()
     interrupted = install_stop_handlers(stop)
-    try:
-        with node_io(args, config, "robot", kwargs, mode) as io:
-            node = RobotNode(
-                io.bus,
-                config.robot,
-                config.drive,
-                config.noise,
-                config.controller.geometry,
-                codec=io.codec,
-                listeners=[io.run_log] if io.run_log is not None else [],
-                lockstep=lockstep,
-                lockstep_timeout=args.lockstep_timeout,
-                reference=make_trajectory(config.controller.trajectory),
-                wait_for_controller=wait,
-                drives=config.drives,
-                model_error=config.model_error,
-            )
-            summary = node.run(stop, duration=args.duration)
-    except CommandError as exc:
-        return fail(str(exc))
+    with node_io(args, config, "robot", kwargs, mode) as io:
+        node = RobotNode(
+            io.bus,
+            config.robot,
+            config.drive,
+            config.noise,
+            config.controller.geometry,
+            codec=io.codec,
+            listeners=[io.run_log] if io.run_log is not None else [],
+            lockstep=lockstep,
+            lockstep_timeout=args.lockstep_timeout,
+            reference=make_trajectory(config.controller.trajectory),
+            wait_for_controller=wait,
+            drives=config.drives,
+            model_error=config.model_error,
+        )
+        summary = node.run(stop, duration=args.duration)
     status = io.status
     summary.update(
         {

@@ -18,6 +18,8 @@ import json
 import sys
 from typing import Any
 
+from hilbridge.errors import CommandError
+
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``scenarios`` on the dispatcher's subparsers."""
@@ -56,38 +58,30 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the suite; 0 if all passed."""
-    from hilbridge.config import ConfigError, config_from_args
-    from hilbridge.core.params import ParameterError
+    from hilbridge.config import config_from_args
     from hilbridge.scenarios import SCENARIOS, SuiteConfig, format_table, run_suite
 
     if args.list:
         for scn in SCENARIOS:
             print(f"{scn.name:<17} {scn.title}")
         return 0
-    try:
-        config = config_from_args(args)
-        cfg = SuiteConfig(
-            controller=config.controller,
-            safety=config.safety,
-            drive=config.drive,
-            robot=config.robot,
-            noise=config.noise,
-            start=args.start,
-            polls=args.polls,
-            seed=args.seed,
-        )
-    except (ConfigError, ParameterError, ValueError) as exc:
-        print(f"hilbridge scenarios: {exc}", file=sys.stderr)
-        return 2
+    config = config_from_args(args)
+    cfg = SuiteConfig(
+        controller=config.controller,
+        safety=config.safety,
+        drive=config.drive,
+        robot=config.robot,
+        noise=config.noise,
+        start=args.start,
+        polls=args.polls,
+        seed=args.seed,
+    )
     known = {s.name for s in SCENARIOS}
     unknown = [n for n in args.only or () if n not in known]
     if unknown:
-        print(
-            f"hilbridge scenarios: unknown scenario {', '.join(unknown)} "
-            f"(known: {', '.join(sorted(known))})",
-            file=sys.stderr,
+        raise CommandError(
+            f"unknown scenario {', '.join(unknown)} (known: {', '.join(sorted(known))})"
         )
-        return 2
 
     def progress(result: Any) -> None:
         if not args.json:

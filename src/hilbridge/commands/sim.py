@@ -16,6 +16,9 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from hilbridge.errors import CommandError
+from hilbridge.jsonable import jsonable
+
 if TYPE_CHECKING:
     from hilbridge.core.params import SimParams
 
@@ -105,11 +108,6 @@ def _metrics(args: argparse.Namespace, sp: SimParams, res: Any) -> dict[str, Any
     return m
 
 
-def _jsonable(m: dict[str, Any]) -> dict[str, Any]:
-    """NaN (empty steady-state window, duration <= 10 s) becomes null: strict JSON."""
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in m.items()}
-
-
 def _mm(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{v * 1000:.1f}"
 
@@ -124,21 +122,16 @@ def _progress(label: str) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the simulation(s); 0 on success, 2 on bad parameters, 1 if a file cannot be written."""
-    from hilbridge.core.params import ParameterError
+    """Run the simulation(s); 0 on success (errors: :mod:`hilbridge.errors`)."""
     from hilbridge.core.simulate import simulate
 
-    try:
-        if args.paper_figures:
-            return _paper_figures(args)
-        sp = _params(args, args.controller, args.noise)
-    except ParameterError as exc:
-        print(f"hilbridge sim: error: {exc}", file=sys.stderr)
-        return 2
+    if args.paper_figures:
+        return _paper_figures(args)
+    sp = _params(args, args.controller, args.noise)
     res = simulate(sp)
     m = _metrics(args, sp, res)
     if args.json:
-        print(json.dumps(_jsonable(m), sort_keys=True))
+        print(json.dumps(jsonable(m), sort_keys=True))
     else:
         print(
             f"{m['controller']} noise={m['noise']} rate={m['rate_hz']:g} Hz "
@@ -152,8 +145,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             plot_run(res, args.plot)
         except (OSError, ValueError) as exc:  # no such directory, unknown image format
-            print(f"hilbridge sim: error: --plot {args.plot}: {exc}", file=sys.stderr)
-            return 1
+            raise CommandError(f"--plot {args.plot}: {exc}") from exc
     return 0
 
 
@@ -165,8 +157,7 @@ def _paper_figures(args: argparse.Namespace) -> int:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:  # e.g. the path is a file
-        print(f"hilbridge sim: error: --paper-figures {out}: {exc}", file=sys.stderr)
-        return 1
+        raise CommandError(f"--paper-figures {out}: {exc}") from exc
     results = {}
     rows = []
     for noise in NOISES:
@@ -178,8 +169,7 @@ def _paper_figures(args: argparse.Namespace) -> int:
     try:
         files = paper_figures(results, out)
     except OSError as exc:  # e.g. no write permission
-        print(f"hilbridge sim: error: --paper-figures {out}: {exc}", file=sys.stderr)
-        return 1
+        raise CommandError(f"--paper-figures {out}: {exc}") from exc
     lines = [
         "# Reproduction of Section 5: steady-state errors (t >= 10 s)",
         "",
@@ -202,9 +192,8 @@ def _paper_figures(args: argparse.Namespace) -> int:
     try:
         (out / "summary.md").write_text("\n".join(lines))
     except OSError as exc:
-        print(f"hilbridge sim: error: --paper-figures {out}: {exc}", file=sys.stderr)
-        return 1
+        raise CommandError(f"--paper-figures {out}: {exc}") from exc
     print(f"wrote {len(files)} figures and summary.md to {out}", file=sys.stderr)
     if args.json:
-        print(json.dumps([_jsonable(m) for m in rows], sort_keys=True))
+        print(json.dumps([jsonable(m) for m in rows], sort_keys=True))
     return 0

@@ -16,6 +16,8 @@ if TYPE_CHECKING:
     from hilbridge.core.drive import DriveParams
     from hilbridge.core.model_error import ModelError
 
+from hilbridge.errors import HilbridgeError
+
 __all__ = [
     "ParameterError",
     "Geometry",
@@ -31,7 +33,7 @@ __all__ = [
 ]
 
 
-class ParameterError(ValueError):
+class ParameterError(HilbridgeError, ValueError):
     """A parameter value is invalid.
 
     Parameters

@@ -40,7 +40,7 @@ from hilbridge.codec import (
     PositionFrame,
     Rejection,
 )
-from hilbridge.core.params import ControllerParams
+from hilbridge.core.params import ControllerParams, ParameterError
 from hilbridge.core.pipeline import ControllerCore, TickOutput
 from hilbridge.core.safety import (
     Action,
@@ -542,11 +542,11 @@ class ControllerNode:
 
         Raises
         ------
-        ValueError
+        ParameterError
             ``duration`` is NaN (the loop would never end).
         """
         if duration is not None and math.isnan(duration):
-            raise ValueError(f"duration: must be a number of seconds or None, got {duration}")
+            raise ParameterError("duration", f"must be a number of seconds or None, got {duration}")
         stop = stop if stop is not None else threading.Event()
         self._stop = stop
         self.notifier.ready()

@@ -45,7 +45,7 @@ from hilbridge.codec import (
 from hilbridge.core.drive import DriveParams, RobotParams
 from hilbridge.core.model_error import ModelError
 from hilbridge.core.noise import MeasurementNoise
-from hilbridge.core.params import Geometry, NoiseParams
+from hilbridge.core.params import Geometry, NoiseParams, ParameterError
 from hilbridge.core.plant import UnicycleState, WheeledPlant
 from hilbridge.core.trajectory import Trajectory
 from hilbridge.drives.base import DriveTwin, twin_class
@@ -452,7 +452,7 @@ class RobotNode:
 
         Raises
         ------
-        ValueError
+        ParameterError
             ``duration`` is NaN or ``-inf``.
         """
         if duration is None or duration == math.inf:
@@ -461,7 +461,7 @@ class RobotNode:
             # as many frames as the controller counts in duration (its nominal period)
             n_end = math.floor(duration / self.nominal_period + 1e-9) + 1
         else:
-            raise ValueError(f"duration: must be a number of seconds or None, got {duration}")
+            raise ParameterError("duration", f"must be a number of seconds or None, got {duration}")
         stop = stop if stop is not None else threading.Event()
         if self.wait_for_controller > 0:
             self._wait_controller(stop)

@@ -24,7 +24,7 @@ from hilbridge.codec import Codec
 from hilbridge.core.drive import DriveParams, RobotParams
 from hilbridge.core.metrics import max_ss, rms_ss
 from hilbridge.core.model_error import ModelError
-from hilbridge.core.params import ControllerParams, NoiseParams
+from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
 from hilbridge.drives.config import DrivesConfig
@@ -180,9 +180,10 @@ def run_in_process(
     stop = stop if stop is not None else threading.Event()
     period = cfg.robot.sensor_period
     if abs(cfg.controller.rate_hz - cfg.robot.sensor_rate_hz) > 1e-9:
-        raise ValueError(
-            f"controller.rate_hz ({cfg.controller.rate_hz}) must equal the sensor rate "
-            f"({cfg.robot.sensor_rate_hz}): the controller runs on every position frame"
+        raise ParameterError(
+            "controller.rate_hz",
+            f"({cfg.controller.rate_hz}) must equal the sensor rate "
+            f"({cfg.robot.sensor_rate_hz}): the controller runs on every position frame",
         )
     safety = cfg.safety if cfg.safety is not None else SafetyParams(sensor_period=period)
     with_drives = cfg.drives is not None and cfg.drives.protocol != "dbc"
