@@ -15,6 +15,7 @@ from hilbridge.errors import (
     CommandError,
     HilbridgeError,
 )
+from hilbridge.idplan import IdPlanError
 from hilbridge.logs import LogError, read_log
 from hilbridge.rerun import DbcMismatchError, RerunError
 from hilbridge.transport import BusError, open_bus
@@ -31,6 +32,7 @@ from hilbridge.transport import BusError, open_bus
         (CodecError, HilbridgeError),
         (BusError, can.CanInitializationError),
         (CommandError, HilbridgeError),
+        (IdPlanError, ValueError),
     ],
 )
 def test_every_input_error_is_a_hilbridge_error(cls: type, also: type) -> None:

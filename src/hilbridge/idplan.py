@@ -34,6 +34,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from hilbridge.errors import HilbridgeError
+
 __all__ = [
     "CANOPEN_RESERVED",
     "IdPlanError",
@@ -47,7 +49,7 @@ __all__ = [
 ]
 
 
-class IdPlanError(ValueError):
+class IdPlanError(HilbridgeError, ValueError):
     """Two users claim one CAN ID, or a node ID is out of its protocol's range."""
 
 
