@@ -158,8 +158,9 @@ class _Floor:
                 return int(autosar(payload[1:] + bytes((data_id,))))
 
             return fast
-        # the pure-Python CRC the codec falls back to (cantools' E2E helper)
-        from cantools.autosar.end_to_end import compute_profile2_crc
+        # the pure-Python CRC the codec falls back to (cantools' E2E helper, as the codec
+        # package imports it: nothing outside hilbridge.codec imports cantools)
+        from hilbridge.codec.e2e import compute_profile2_crc
 
         def slow(payload: bytes, data_id: int) -> int:
             return int(compute_profile2_crc(payload, data_id) or 0)

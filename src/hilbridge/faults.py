@@ -613,7 +613,7 @@ class FaultyBus(can.BusABC):
         if self._rx_codec is None:
             self._make_codecs()
         assert self._rx_codec is not None
-        if msg.arbitration_id != self._rx_codec.POSITION_ID:
+        if msg.arbitration_id != self._rx_codec.position_id:
             return msg  # only position frames carry values worth faking
         self._rx_codec.reset_counters()  # stateless read: every frame is a "first" frame
         frame = self._rx_codec.decode(msg)

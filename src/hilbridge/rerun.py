@@ -295,9 +295,9 @@ def _controller_ids(
     codec: Codec, drives: Drives | None = None
 ) -> tuple[frozenset[int], frozenset[int]]:
     """(command ids, every id the controller sends); with ``drives``, the backend's."""
-    sent = {codec.CONTROLLER_STATUS_ID, codec.HEARTBEAT_IDS[NODE_CONTROLLER]}
+    sent = {codec.controller_status_id, codec.heartbeat_ids[NODE_CONTROLLER]}
     if drives is None:
-        commands = frozenset(codec.COMMAND_IDS.values())
+        commands = frozenset(codec.command_ids.values())
     else:
         commands = frozenset(drives.setpoint_ids())
         sent |= drives.sent_ids()
@@ -319,7 +319,7 @@ def controller_view(
     started = drives is None
     for i, m in single_view(messages, codec, sent):
         fid = m.arbitration_id
-        if fid == codec.POSITION_ID:
+        if fid == codec.position_id:
             started = True
         if m.is_error_frame or fid not in sent:
             if started:
@@ -453,7 +453,7 @@ def rerun(
         ids_of = drives_class(setup.drives.protocol)(setup.drives, lambda msg: None)
         ids_of.close()
     view = controller_view(messages, codec, ids_of)
-    pos_id = codec.POSITION_ID
+    pos_id = codec.position_id
     n_pos = sum(1 for _, m, is_cmd in view if not is_cmd and m.arbitration_id == pos_id)
     if n_pos == 0:
         ids = sorted({m.arbitration_id for m in messages})
@@ -503,9 +503,9 @@ def _rerun(
 ) -> RerunResult:
     """The re-run loop of :func:`rerun` on a ready node."""
     codec = node.codec
-    pos_id = codec.POSITION_ID
-    names = {fid: f"WheelCmd_{u.name}" for u, fid in codec.COMMAND_IDS.items()}
-    unit_of = {fid: u for u, fid in codec.COMMAND_IDS.items()}
+    pos_id = codec.position_id
+    names = {fid: f"WheelCmd_{u.name}" for u, fid in codec.command_ids.items()}
+    unit_of = {fid: u for u, fid in codec.command_ids.items()}
     if node.drives is not None:
         setpoints = node.drives.setpoint_ids()
         names = {fid: name for fid, (_, name) in setpoints.items()}

@@ -374,7 +374,7 @@ class CommandWatch:
     def __init__(self, clock: Callable[[], float]) -> None:
         self.clock = clock
         self.codec = Codec()
-        self.command_ids = set(self.codec.COMMAND_IDS.values())
+        self.command_ids = set(self.codec.command_ids.values())
         self.invalid = 0
         self.commands = 0
         self._speed: dict[int, float] = {}

@@ -36,7 +36,7 @@ def test_unknown_standard_id(rx: Codec) -> None:
 
 
 def test_extended_id_even_with_a_known_number(rx: Codec) -> None:
-    msg = can.Message(arbitration_id=rx.POSITION_ID, data=bytes(8), is_extended_id=True)
+    msg = can.Message(arbitration_id=rx.position_id, data=bytes(8), is_extended_id=True)
     assert reason(rx.decode(msg)) == "unknown_id"
 
 
@@ -51,18 +51,18 @@ def test_wrong_dlc(tx: Codec, rx: Codec, n: int) -> None:
 
 def test_too_long_for_status(tx: Codec, rx: Codec) -> None:
     msg = can.Message(
-        arbitration_id=tx.DRIVE_STATUS_IDS[DriveUnit.FL], data=bytes(8), is_extended_id=False
+        arbitration_id=tx.drive_status_ids[DriveUnit.FL], data=bytes(8), is_extended_id=False
     )
     assert reason(rx.decode(msg)) == "dlc"
 
 
 def test_remote_error_and_fd_frames(rx: Codec) -> None:
     remote = can.Message(
-        arbitration_id=rx.POSITION_ID, is_remote_frame=True, dlc=8, is_extended_id=False
+        arbitration_id=rx.position_id, is_remote_frame=True, dlc=8, is_extended_id=False
     )
     error = can.Message(arbitration_id=0, is_error_frame=True)
     fd = can.Message(
-        arbitration_id=rx.POSITION_ID, data=bytes(12), is_fd=True, is_extended_id=False
+        arbitration_id=rx.position_id, data=bytes(12), is_fd=True, is_extended_id=False
     )
     assert [reason(rx.decode(m)) for m in (remote, error, fd)] == [
         "remote",

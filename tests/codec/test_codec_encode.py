@@ -75,7 +75,7 @@ def test_status_frames_saturate(tx: Codec, rx: Codec) -> None:
 def test_heartbeat_alive_wraps_and_unknown_node_raises(tx: Codec, rx: Codec) -> None:
     e = tx.encode(HeartbeatFrame(1, 2, 257))
     assert e.saturated == () and rx.decode(e.message) == HeartbeatFrame(1, 2, 1)
-    assert e.message.arbitration_id == tx.HEARTBEAT_IDS[1]
+    assert e.message.arbitration_id == tx.heartbeat_ids[1]
     with pytest.raises(ValueError, match="node"):
         tx.encode(HeartbeatFrame(9, 0, 0))
     with pytest.raises(TypeError):

@@ -87,9 +87,9 @@ def test_decoded_position_is_an_ordinary_frame() -> None:
 def test_receive_ids_and_filters() -> None:
     c = Codec()
     ctl = set(c.receive_ids("controller"))
-    assert c.POSITION_ID in ctl and not ctl & set(c.COMMAND_IDS.values())
+    assert c.position_id in ctl and not ctl & set(c.command_ids.values())
     rob = set(c.receive_ids("robot"))
-    assert set(c.COMMAND_IDS.values()) <= rob and c.POSITION_ID not in rob
+    assert set(c.command_ids.values()) <= rob and c.position_id not in rob
     filters = c.can_filters("robot")
     assert {f["can_id"] for f in filters} == {0x100, 0x600}
     assert all(f["can_mask"] == 0x700 and not f["extended"] for f in filters)

@@ -76,7 +76,7 @@ def test_frame_on_another_units_id_is_rejected(tx: Codec, rx: Codec) -> None:
     msg = tx.encode(WheelCommandFrame(DriveUnit.FL, 1.0, 0.2)).message
     for unit in (DriveUnit.FR, DriveUnit.RL, DriveUnit.RR):
         moved = can.Message(
-            arbitration_id=tx.COMMAND_IDS[unit], data=msg.data, is_extended_id=False
+            arbitration_id=tx.command_ids[unit], data=msg.data, is_extended_id=False
         )
         r = rx.decode(moved)
         assert isinstance(r, Rejection) and r.reason == "crc"
@@ -166,7 +166,7 @@ def test_max_delta_counter_validated() -> None:
 
 def cantools_only_codec(monkeypatch: pytest.MonkeyPatch) -> Codec:
     """A codec forced onto cantools' own (crccheck) CRC path."""
-    import hilbridge.codec as codec_module
+    import hilbridge.codec.e2e as codec_module
 
     monkeypatch.setattr(codec_module, "_fast_crc8", None)
     return Codec()

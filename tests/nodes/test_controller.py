@@ -216,8 +216,8 @@ def test_listener_sees_tx_and_rx(make_bus: Callable[[], can.BusABC]) -> None:
         ctl.join()
     assert any(not m.is_rx for m in seen) and any(m.is_rx for m in seen)
     codec = Codec()
-    assert {m.arbitration_id for m in seen if m.is_rx} >= set(codec.COMMAND_IDS.values())
-    assert codec.POSITION_ID in {m.arbitration_id for m in seen if not m.is_rx}
+    assert {m.arbitration_id for m in seen if m.is_rx} >= set(codec.command_ids.values())
+    assert codec.position_id in {m.arbitration_id for m in seen if not m.is_rx}
 
 
 def test_safety_params_period_default_follows_rate(make_bus: Callable[[], can.BusABC]) -> None:

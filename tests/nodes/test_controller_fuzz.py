@@ -31,11 +31,11 @@ from hilbridge.scenarios import CommandWatch
 CODEC = Codec()
 KNOWN_IDS = sorted(
     {
-        CODEC.POSITION_ID,
-        CODEC.CONTROLLER_STATUS_ID,
-        *CODEC.COMMAND_IDS.values(),
-        *CODEC.DRIVE_STATUS_IDS.values(),
-        *CODEC.HEARTBEAT_IDS.values(),
+        CODEC.position_id,
+        CODEC.controller_status_id,
+        *CODEC.command_ids.values(),
+        *CODEC.drive_status_ids.values(),
+        *CODEC.heartbeat_ids.values(),
     }
 )
 _channels = itertools.count()
@@ -89,8 +89,8 @@ _FRESH = Codec()
 @st.composite
 def protected_payloads(draw: st.DrawFn) -> can.Message:
     """Random payloads with a valid CRC on the E2E-protected IDs."""
-    fid = draw(st.sampled_from([CODEC.POSITION_ID, *CODEC.COMMAND_IDS.values()]))
-    length = 8 if fid == CODEC.POSITION_ID else 6
+    fid = draw(st.sampled_from([CODEC.position_id, *CODEC.command_ids.values()]))
+    length = 8 if fid == CODEC.position_id else 6
     data = draw(st.binary(min_size=length, max_size=length))
     return with_valid_crc(can.Message(arbitration_id=fid, is_extended_id=False, data=data))
 

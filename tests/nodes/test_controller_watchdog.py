@@ -9,7 +9,7 @@ from typing import Any
 import can
 import pytest
 
-from hilbridge.codec import Codec, PositionFrame, WheelCommandFrame
+from hilbridge.codec import ID_BLOCK_MASK, Codec, PositionFrame, WheelCommandFrame
 from hilbridge.core.safety import Backoff, ControllerState
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
@@ -136,7 +136,7 @@ def test_handle_and_exit_commands_match_poll_and_run(make_bus: Callable[[], can.
             make_bus(), lockstep=True, listeners=[out.append], notifier=_Notifier()
         )
         drive(node, out)
-        return [bytes(m.data) for m in out if m.arbitration_id in node.codec.COMMAND_IDS.values()]
+        return [bytes(m.data) for m in out if m.arbitration_id in node.codec.command_ids.values()]
 
     def by_poll(node: ControllerNode, out: list[can.Message]) -> None:
         for m in msgs:
@@ -171,11 +171,11 @@ def test_receive_filters(make_bus: Callable[[], can.BusABC]) -> None:
     while (m := node.endpoint.recv_message(0.05)) is not None:
         got.append(m.arbitration_id)
     # the babbler's 0x000 is dropped by the filter; the command block (0x100) passes
-    assert got == [command.arbitration_id, codec.POSITION_ID]
+    assert got == [command.arbitration_id, codec.position_id]
     # the default on a non-SocketCAN bus: no filters (everything is seen and counted)
     plain = ControllerNode(make_bus(), lockstep=True, notifier=_Notifier())
     assert plain.endpoint.bus.filters is None
     robot = RobotNode(make_bus(), rx_filters=True)
     blocks = {f["can_id"] for f in robot.endpoint.bus.filters or []}
-    assert blocks == {fid & codec.ID_BLOCK_MASK for fid in codec.receive_ids("robot")}
+    assert blocks == {fid & ID_BLOCK_MASK for fid in codec.receive_ids("robot")}
     assert not math.isnan(node.period)

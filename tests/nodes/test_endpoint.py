@@ -24,7 +24,7 @@ def test_endpoint_does_not_log_frames_dropped_on_send(
 
     a, b = pair
     codec = Codec()
-    fl = codec.COMMAND_IDS[DriveUnit.FL]
+    fl = codec.command_ids[DriveUnit.FL]
     faulty = FaultyBus(a, [FaultRule("drop", ids=frozenset({fl}), direction="tx")], own_inner=False)
     logged: list[can.Message] = []
     ep = Endpoint(faulty, codec, [logged.append])

@@ -219,7 +219,7 @@ class Monitor:
     def _run(self) -> None:
         from hilbridge.codec import ControllerStatusFrame, DriveStatusFrame, HeartbeatFrame
 
-        command_ids = set(self.codec.COMMAND_IDS.values())
+        command_ids = set(self.codec.command_ids.values())
         while not self._stop.is_set():
             msg = self.bus.recv(0.1)
             if msg is None:
@@ -410,7 +410,7 @@ def test_candump_cantools_and_injected_frames(
     cantools = Path(sys.executable).with_name("cantools")
     assert cantools.exists(), f"no cantools command next to {sys.executable}"
     codec = Codec()
-    pos_id, cmd_id = codec.POSITION_ID, codec.COMMAND_IDS[DriveUnit.FL]
+    pos_id, cmd_id = codec.position_id, codec.command_ids[DriveUnit.FL]
     log = tmp_path / "capture.log"
     dump = start_candump(log)
     try:
@@ -484,7 +484,7 @@ def test_candump_cantools_and_injected_frames(
     # candump saw every frame both nodes sent (the injected ones aside)
     assert n_frames == r["frames_tx"] + c["frames_tx"], (n_frames, r["frames_tx"], c["frames_tx"])
     ids = [int(ln.split()[-1].split("#")[0], 16) for ln in lines]
-    assert sum(ids.count(i) for i in codec.COMMAND_IDS.values()) - 2 >= r["commands_rx"] > 0
+    assert sum(ids.count(i) for i in codec.command_ids.values()) - 2 >= r["commands_rx"] > 0
     report(
         f"candump captured {n_frames} frames of a real-time run, cantools decoded all; "
         f"{len(injected)} injected bad frames: robot rejected {r['rejections']}, controller "

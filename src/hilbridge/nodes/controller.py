@@ -489,7 +489,7 @@ class ControllerNode:
             # a tick is due once the next frame is jitter_tolerance of a period late
             self._next_timer = now + self._timer_after
         elif isinstance(item, Rejection):
-            if item.arbitration_id == self.codec.POSITION_ID:
+            if item.arbitration_id == self.codec.position_id:
                 self.on_bad_position(item)
             elif item.reason == "error_frame":
                 self.safety.on_transport_fault(self._now(), "error_frame")
