@@ -18,22 +18,15 @@ from hilbridge.faults import (
     FaultRule,
     FaultScript,
     FaultyBus,
-    classify_can_error,
     frame_rate_capacity,
     load_script,
     parse_fault_flag,
     run_proxy,
 )
+from hilbridge.timing import ManualClock
+from hilbridge.transport import classify_can_error
 
 _channels = itertools.count()
-
-
-class SimClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 def run_positions(
@@ -43,7 +36,7 @@ def run_positions(
     channel = f"faults-run-{next(_channels)}"
     tx = can.Bus(interface="virtual", channel=channel)
     rx = can.Bus(interface="virtual", channel=channel)
-    clock = SimClock()
+    clock = ManualClock()
     faulty = FaultyBus(rx, FaultScript(tuple(rules), seed=seed), clock=clock)
     enc, dec = Codec(), Codec()
     out: list[object] = []
@@ -144,7 +137,7 @@ def test_delay_holds_until_due() -> None:
     channel = f"faults-delay-{next(_channels)}"
     tx = can.Bus(interface="virtual", channel=channel)
     rx = can.Bus(interface="virtual", channel=channel)
-    clock = SimClock()
+    clock = ManualClock()
     faulty = FaultyBus(rx, [FaultRule("delay", delay=0.05)], clock=clock)
     try:
         tx.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
@@ -205,7 +198,7 @@ def test_error_passive() -> None:
 
 def test_bus_off(pair: tuple[can.BusABC, can.BusABC]) -> None:
     a, b = pair
-    clock = SimClock()
+    clock = ManualClock()
     faulty = FaultyBus(
         b,
         [FaultRule("bus_off", start=1.0, stop=2.0, direction="both")],
@@ -237,7 +230,7 @@ def test_bus_off(pair: tuple[can.BusABC, can.BusABC]) -> None:
 
 def test_tx_full_and_interface_down(pair: tuple[can.BusABC, can.BusABC]) -> None:
     a, b = pair
-    clock = SimClock()
+    clock = ManualClock()
     faulty = FaultyBus(
         b,
         [FaultRule("tx_full", p=1.0, stop=1.0), FaultRule("interface_down", start=1.0, stop=2.0)],
@@ -264,7 +257,7 @@ def test_tx_full_and_interface_down(pair: tuple[can.BusABC, can.BusABC]) -> None
 
 def test_tx_direction_faults(pair: tuple[can.BusABC, can.BusABC]) -> None:
     a, b = pair
-    clock = SimClock()
+    clock = ManualClock()
     faulty = FaultyBus(
         b, [FaultRule("delay", delay=0.1, direction="tx")], clock=clock, own_inner=False
     )
@@ -406,59 +399,3 @@ def test_rejection_type_is_codec_rejection() -> None:
     out, _, _ = run_positions([FaultRule("bitflip", p=1.0)], n=3)
     assert len(out) == 3  # all() of nothing would pass
     assert all(isinstance(r, Rejection) and r.reason == "crc" for r in out)
-
-
-def test_reopening_bus_survives_interface_down() -> None:
-    """ENETDOWN closes the bus, the node is told once, then reopens follow the backoff."""
-    from hilbridge.core.safety import Backoff
-    from hilbridge.faults import ReopeningBus
-
-    channel = f"faults-reopen-{next(_channels)}"
-    peer = can.Bus(interface="virtual", channel=channel)
-    clock = SimClock()
-    opened: list[FaultyBus] = []
-    fail_opens = [2]  # the interface is still down for the first two reopen attempts
-
-    def factory() -> can.BusABC:
-        if opened and fail_opens[0] > 0:
-            fail_opens[0] -= 1
-            raise can.CanInitializationError("no such device")
-        inner = can.Bus(interface="virtual", channel=channel)
-        # the first bus goes down at t = 1 s
-        rules = [FaultRule("interface_down", start=1.0)] if not opened else []
-        bus = FaultyBus(inner, rules, clock=clock)
-        opened.append(bus)
-        return bus
-
-    bus = ReopeningBus(factory, Backoff(initial=0.1, factor=2.0, maximum=1.0), clock=clock)
-    msg = can.Message(arbitration_id=0x10, data=b"\x01", is_extended_id=False)
-    try:
-        bus.send(msg)
-        assert peer.recv(0.1) is not None
-        clock.t = 1.0
-        with pytest.raises(can.CanOperationError) as err:
-            bus.send(msg)
-        assert classify_can_error(err.value) == "interface_down"
-        assert not bus.is_up and bus.state is can.BusState.ERROR
-        assert opened[0]._is_shutdown  # the failed bus was closed
-        # before the first backoff delay: no attempt, a clean refusal, recv returns None
-        clock.t = 1.05
-        with pytest.raises(can.CanOperationError):
-            bus.send(msg)
-        assert bus.recv(0) is None and bus.reopen_attempts == 0
-        clock.t = 1.1  # attempt 1 fails -> next after 0.2 s
-        assert bus.recv(0) is None and bus.reopen_attempts == 1
-        clock.t = 1.25
-        assert bus.recv(0) is None and bus.reopen_attempts == 1
-        clock.t = 1.3  # attempt 2 fails -> next after 0.4 s
-        assert bus.recv(0) is None and bus.reopen_attempts == 2
-        clock.t = 1.71  # attempt 3 (due at 1.3 + 0.4 s) succeeds
-        bus.send(msg)
-        assert bus.reopens == 1 and bus.is_up and bus.down_reason is None
-        assert peer.recv(0.1) is not None
-        peer.send(msg)
-        assert bus.recv(0.1) is not None
-    finally:
-        bus.shutdown()
-        peer.shutdown()
-    assert all(b._is_shutdown for b in opened)

@@ -6,26 +6,18 @@ import logging
 
 import pytest
 
-from hilbridge.timing import DeadlineTicker, LatencyStats, RateLimitedLog
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.now = 100.0
-
-    def __call__(self) -> float:
-        return self.now
+from hilbridge.timing import DeadlineTicker, LatencyStats, ManualClock, RateLimitedLog
 
 
 def test_ticker_uses_absolute_deadlines(monkeypatch: pytest.MonkeyPatch) -> None:
-    clock = FakeClock()
-    monkeypatch.setattr("time.sleep", lambda s: setattr(clock, "now", clock.now + s))
+    clock = ManualClock(100.0)
+    monkeypatch.setattr("time.sleep", lambda s: setattr(clock, "t", clock.t + s))
     ticker = DeadlineTicker(0.01, clock=clock)
     assert ticker.wait() == 0.0  # tick 0 at once
-    clock.now += 0.004  # work inside the tick does not shift the next deadline
+    clock.t += 0.004  # work inside the tick does not shift the next deadline
     assert ticker.wait() == 0.0
-    assert clock.now == pytest.approx(100.01)
-    clock.now += 0.035  # a long stall: late, and the missed deadlines are skipped
+    assert clock.t == pytest.approx(100.01)
+    clock.t += 0.035  # a long stall: late, and the missed deadlines are skipped
     late = ticker.wait()
     assert late == pytest.approx(0.025)
     assert ticker.missed == 2
@@ -33,7 +25,7 @@ def test_ticker_uses_absolute_deadlines(monkeypatch: pytest.MonkeyPatch) -> None
 
 
 def test_latency_stats_and_rate_limited_overrun_log(caplog: pytest.LogCaptureFixture) -> None:
-    clock = FakeClock()
+    clock = ManualClock(100.0)
     log = logging.getLogger("test.latency")
     stats = LatencyStats(budget=0.005, window=1000, log=log, log_interval=5.0, clock=clock)
     with caplog.at_level(logging.WARNING, logger="test.latency"):
@@ -45,7 +37,7 @@ def test_latency_stats_and_rate_limited_overrun_log(caplog: pytest.LogCaptureFix
     assert s.p99_ms == pytest.approx(7.0)
     lines = [r.getMessage() for r in caplog.records]
     assert lines == ["overrun: tick took 7.000 ms, budget 5.000 ms"]  # 9 more suppressed
-    clock.now += 6.0
+    clock.t += 6.0
     with caplog.at_level(logging.WARNING, logger="test.latency"):
         stats.record(0.009)
     assert "(9 more since last report)" in caplog.records[-1].getMessage()
@@ -60,12 +52,12 @@ def test_latency_window_is_bounded() -> None:
 
 
 def test_rate_limited_log(caplog: pytest.LogCaptureFixture) -> None:
-    clock = FakeClock()
+    clock = ManualClock(100.0)
     rl = RateLimitedLog(logging.getLogger("test.rl"), interval=1.0, clock=clock)
     with caplog.at_level(logging.WARNING, logger="test.rl"):
         for _ in range(5):
             rl.warning("tx", "send failed: %s", "ENOBUFS")
-        clock.now += 2.0
+        clock.t += 2.0
         rl.warning("tx", "send failed: %s", "ENOBUFS")
     msgs = [r.getMessage() for r in caplog.records]
     assert msgs == ["send failed: ENOBUFS", "send failed: ENOBUFS (4 similar suppressed)"]

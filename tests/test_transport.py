@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 
+import can
 import pytest
 
 from hilbridge import transport
+from hilbridge.faults import (
+    FaultRule,
+    FaultyBus,
+    classify_can_error,
+)
+from hilbridge.timing import ManualClock
 
 
 @pytest.fixture
@@ -92,3 +100,100 @@ def test_no_configured_interface_is_not_a_warning(
     with caplog.at_level(logging.WARNING, logger="hilbridge.transport"):
         assert transport.resolve_bus_kwargs({})["interface"] == "virtual"
     assert not caplog.records
+
+
+_channels = itertools.count()
+
+
+def test_reopening_bus_survives_interface_down() -> None:
+    """ENETDOWN closes the bus, the node is told once, then reopens follow the backoff."""
+    from hilbridge.core.safety import Backoff
+    from hilbridge.transport import ReopeningBus
+
+    channel = f"faults-reopen-{next(_channels)}"
+    peer = can.Bus(interface="virtual", channel=channel)
+    clock = ManualClock()
+    opened: list[FaultyBus] = []
+    fail_opens = [2]  # the interface is still down for the first two reopen attempts
+
+    def factory() -> can.BusABC:
+        if opened and fail_opens[0] > 0:
+            fail_opens[0] -= 1
+            raise can.CanInitializationError("no such device")
+        inner = can.Bus(interface="virtual", channel=channel)
+        # the first bus goes down at t = 1 s
+        rules = [FaultRule("interface_down", start=1.0)] if not opened else []
+        bus = FaultyBus(inner, rules, clock=clock)
+        opened.append(bus)
+        return bus
+
+    bus = ReopeningBus(factory, Backoff(initial=0.1, factor=2.0, maximum=1.0), clock=clock)
+    msg = can.Message(arbitration_id=0x10, data=b"\x01", is_extended_id=False)
+    try:
+        bus.send(msg)
+        assert peer.recv(0.1) is not None
+        clock.t = 1.0
+        with pytest.raises(can.CanOperationError) as err:
+            bus.send(msg)
+        assert classify_can_error(err.value) == "interface_down"
+        assert not bus.is_up and bus.state is can.BusState.ERROR
+        assert opened[0]._is_shutdown  # the failed bus was closed
+        # before the first backoff delay: no attempt, a clean refusal, recv returns None
+        clock.t = 1.05
+        with pytest.raises(can.CanOperationError):
+            bus.send(msg)
+        assert bus.recv(0) is None and bus.reopen_attempts == 0
+        clock.t = 1.1  # attempt 1 fails -> next after 0.2 s
+        assert bus.recv(0) is None and bus.reopen_attempts == 1
+        clock.t = 1.25
+        assert bus.recv(0) is None and bus.reopen_attempts == 1
+        clock.t = 1.3  # attempt 2 fails -> next after 0.4 s
+        assert bus.recv(0) is None and bus.reopen_attempts == 2
+        clock.t = 1.71  # attempt 3 (due at 1.3 + 0.4 s) succeeds
+        bus.send(msg)
+        assert bus.reopens == 1 and bus.is_up and bus.down_reason is None
+        assert peer.recv(0.1) is not None
+        peer.send(msg)
+        assert bus.recv(0.1) is not None
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+    assert all(b._is_shutdown for b in opened)
+
+
+def test_reopening_bus_keeps_its_filters_and_the_inner_channel_info() -> None:
+    """Receive filters set on the wrapper reach every inner bus, the reopened ones too."""
+    from hilbridge.core.safety import Backoff
+    from hilbridge.transport import ReopeningBus
+
+    channel = f"transport-filters-{next(_channels)}"
+    clock = ManualClock()
+    opened: list[can.BusABC] = []
+
+    def factory() -> can.BusABC:
+        opened.append(can.Bus(interface="virtual", channel=channel))
+        return opened[-1]
+
+    bus = ReopeningBus(factory, Backoff(initial=0.1), clock=clock)
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        assert bus.channel_info == opened[0].channel_info
+        filters = [{"can_id": 0x100, "can_mask": 0x700, "extended": False}]
+        bus.set_filters(filters)
+        assert opened[0].filters == filters
+        bus._went_down("interface_down")  # what a failing send or receive does
+        clock.t = 0.2
+        assert bus.recv(0) is None and bus.reopens == 1
+        assert opened[1].filters == filters
+        peer.send(can.Message(arbitration_id=0x200, data=b"", is_extended_id=False))
+        peer.send(can.Message(arbitration_id=0x110, data=b"", is_extended_id=False))
+        got = bus.recv(0.1)
+        assert got is not None and got.arbitration_id == 0x110
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+
+
+def test_open_reopening_bus_fails_at_once_when_the_bus_cannot_open() -> None:
+    with pytest.raises(transport.BusError, match="no-such-interface"):
+        transport.open_reopening_bus(interface="no-such-interface", channel="x")

@@ -56,10 +56,7 @@ from typing import Any
 import can
 
 from hilbridge.core.params import ParameterError
-
-# re-exported: the nodes classify their own transport faults the same way (the nodes do
-# not import this fault-injection layer)
-from hilbridge.nodes.endpoint import classify_can_error
+from hilbridge.transport import classify_can_error
 
 __all__ = [
     "BUS_FRAME_BITS",
@@ -68,12 +65,10 @@ __all__ = [
     "FaultRule",
     "FaultScript",
     "FaultyBus",
-    "classify_can_error",
     "frame_rate_capacity",
     "load_script",
     "parse_fault_flag",
     "Proxy",
-    "ReopeningBus",
     "ProxyStats",
     "run_proxy",
 ]
@@ -810,158 +805,6 @@ class FaultyBus(can.BusABC):
 
 
 # --------------------------------------------------------------------------- resilience
-
-
-class ReopeningBus(can.BusABC):
-    """A bus that survives its interface going down: closes it and reopens it with backoff.
-
-    For the nodes (``bus = ReopeningBus(lambda: transport.open_bus(**kw))``): a send or
-    receive that fails with "interface down" or "bus-off" (:func:`classify_can_error`)
-    closes the inner bus, re-raises once (so the node reports the transport fault and its
-    safety monitor stops the robot), and from then on every call tries to reopen when the
-    next :class:`~hilbridge.core.safety.Backoff` delay has passed. While the bus is down,
-    ``send`` raises ``CanOperationError`` (ENETDOWN) and ``recv`` waits out its timeout
-    (never busy-loops) and returns None. Other errors (TX queue full) pass through.
-
-    Parameters
-    ----------
-    factory : callable
-        Opens the inner bus (the transport's ``open_bus``); may raise ``can.CanError`` or
-        ``OSError`` while the interface is still down.
-    backoff : Backoff, optional
-        Reopen delays (default ``Backoff()``: 50 ms doubling to 2 s).
-    clock : callable
-        Monotonic time (s) for the backoff schedule.
-
-    Attributes
-    ----------
-    reopen_attempts, reopens : int
-        Attempts made / successful reopens.
-    down_reason : str or None
-        Why the bus is down (None while it is up).
-    """
-
-    def __init__(
-        self,
-        factory: Callable[[], can.BusABC],
-        backoff: Any = None,
-        *,
-        clock: Clock = time.monotonic,
-        **kwargs: object,
-    ) -> None:
-        from hilbridge.core.safety import Backoff
-
-        self.factory = factory
-        self.backoff = backoff if backoff is not None else Backoff()
-        self.clock = clock
-        self.reopen_attempts = 0
-        self.reopens = 0
-        self.down_reason: str | None = None
-        self._attempt = 0
-        self._next_try = 0.0
-        self._lock = threading.RLock()
-        self.inner: can.BusABC | None = factory()
-        self.channel_info = f"reopening({getattr(self.inner, 'channel_info', '?')})"
-        super().__init__(channel=getattr(self.inner, "channel", None), **kwargs)  # type: ignore[arg-type]
-
-    @property
-    def last_send_dropped(self) -> bool:
-        """The inner bus dropped the last frame sent (a :class:`FaultyBus` inside)."""
-        return bool(getattr(self.inner, "last_send_dropped", False))
-
-    @property
-    def is_up(self) -> bool:
-        """True while an inner bus is open."""
-        return self.inner is not None
-
-    def _went_down(self, reason: str) -> None:
-        with self._lock:
-            inner, self.inner = self.inner, None
-            self.down_reason = reason
-            self._attempt = 0
-            self._next_try = self.clock() + self.backoff.delay(0)
-        if inner is not None:
-            try:
-                inner.shutdown()
-            except Exception:  # noqa: BLE001 - a broken interface may fail to close too
-                log.debug("closing a failed bus raised", exc_info=True)
-
-    def _try_reopen(self) -> bool:
-        with self._lock:
-            if self.inner is not None:
-                return True
-            if self.clock() < self._next_try:
-                return False
-            self.reopen_attempts += 1
-            try:
-                self.inner = self.factory()
-            except (can.CanError, OSError) as exc:
-                self._attempt += 1
-                self._next_try = self.clock() + self.backoff.delay(self._attempt)
-                log.debug("reopen attempt %d failed: %s", self.reopen_attempts, exc)
-                return False
-            self.reopens += 1
-            self.down_reason = None
-            log.warning("bus reopened after %d attempt(s)", self._attempt + 1)
-            return True
-
-    def _fatal(self, exc: BaseException) -> str | None:
-        reason = classify_can_error(exc, self.inner)
-        return reason if reason in ("interface_down", "bus_off") else None
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Send, or raise CanOperationError (ENETDOWN) while down and not yet reopened."""
-        if not self._try_reopen():
-            raise can.CanOperationError(
-                f"bus down ({self.down_reason}), reopening", error_code=errno.ENETDOWN
-            )
-        inner = self.inner
-        assert inner is not None
-        try:
-            inner.send(msg, timeout)
-        except can.CanError as exc:
-            reason = self._fatal(exc)
-            if reason is not None:
-                self._went_down(reason)
-            raise
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        if not self._try_reopen():
-            wait = max(0.0, self._next_try - self.clock())
-            time.sleep(min(wait, timeout) if timeout is not None else wait)
-            if not self._try_reopen():
-                return None, False
-        inner = self.inner
-        assert inner is not None
-        try:
-            msg = inner.recv(timeout)
-        except can.CanError as exc:
-            self._went_down(self._fatal(exc) or "interface_down")
-            raise
-        return msg, False
-
-    @property
-    def state(self) -> can.BusState:
-        """ERROR while down, else the inner bus's state."""
-        inner = self.inner
-        return can.BusState.ERROR if inner is None else inner.state
-
-    @state.setter
-    def state(self, new_state: can.BusState) -> None:
-        if self.inner is not None:
-            self.inner.state = new_state
-
-    def shutdown(self) -> None:
-        """Shut down the inner bus (if open) and this wrapper."""
-        if self._is_shutdown:
-            return
-        with self._lock:
-            inner, self.inner = self.inner, None
-        try:
-            if inner is not None:
-                inner.shutdown()
-        finally:
-            super().shutdown()
 
 
 # --------------------------------------------------------------------------- babbler

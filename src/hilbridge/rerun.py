@@ -60,6 +60,7 @@ from hilbridge.errors import HilbridgeError
 from hilbridge.logs import dbc_sha256
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.sdnotify import SystemdNotifier
+from hilbridge.timing import ManualClock
 
 __all__ = [
     "DbcMismatchError",
@@ -381,16 +382,6 @@ def single_view(
 _RUN_IDS = itertools.count()
 
 
-class _Clock:
-    """The node's clock: the recorded timestamp of the frame being handled."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-
-    def __call__(self) -> float:
-        return self.now
-
-
 def _signals(codec: Codec, msg_id: int, data: bytes | None) -> dict[str, Any] | None:
     """Decode one command payload on its own (counter history reset), for reports."""
     if data is None:
@@ -463,7 +454,7 @@ def rerun(
             + (f" (IDs seen: {shown}); recorded with another DBC?" if ids else "")
         )
 
-    clock = _Clock()
+    clock = ManualClock()  # the recorded timestamp of the frame being handled
     sent: list[can.Message] = []  # what the node sent since the last collect()
     # the node sends on a bus of its own (nobody else on the channel: a send costs little);
     # its frames are taken from the endpoint's listener, its input is handed to handle()
@@ -496,7 +487,7 @@ def rerun(
 def _rerun(
     node: ControllerNode,
     view: list[tuple[int, can.Message, bool]],
-    clock: _Clock,
+    clock: ManualClock,
     sent: list[can.Message],
     decoder: Codec,
     tick_times: list[float] | None = None,
@@ -559,7 +550,7 @@ def _rerun(
     for p, (index, msg, is_cmd) in enumerate(view):
         ts = msg.timestamp
         if not is_cmd:
-            clock.now = ts
+            clock.t = ts
             if msg.arbitration_id == pos_id:
                 res.positions += 1
             if tick_times is None:
@@ -572,7 +563,7 @@ def _rerun(
             collect()
             continue
         if not queue:
-            clock.now = ts
+            clock.t = ts
             if p > last_input and n_commands_left <= n_units and node.k is not None:
                 node.exit_commands()  # what the node sends when its loop ends
                 res.exit_brake = True

@@ -42,9 +42,10 @@ from hilbridge.core.drive import DriveParams, RobotParams
 from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError, check_positive
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
-from hilbridge.faults import FaultRule, FaultScript, FaultyBus, ReopeningBus
+from hilbridge.faults import FaultRule, FaultScript, FaultyBus
 from hilbridge.sdnotify import SystemdNotifier
-from hilbridge.transport import open_bus
+from hilbridge.timing import ManualClock
+from hilbridge.transport import ReopeningBus, open_bus
 
 __all__ = [
     "SCENARIOS",
@@ -75,7 +76,7 @@ class Scenario:
     controller_crash : bool
         The controller stops (no brake on exit) during the window and restarts after it.
     reopen : bool
-        The controller's bus is a :class:`~hilbridge.faults.ReopeningBus`: a bus that went
+        The controller's bus is a :class:`~hilbridge.transport.ReopeningBus`: a bus that went
         down is closed and reopened with backoff (opening fails while the interface is down).
     duration : float
         Fault window length (s).
@@ -356,14 +357,6 @@ def _round(value: float | None, digits: int = 4) -> float | None:
     return round(float(value), digits)
 
 
-class _SimClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 class CommandWatch:
     """Listener on the controller's endpoint: decodes every wheel command it sends.
 
@@ -437,7 +430,7 @@ def _simulate(
     stop = math.inf if scn.persistent else start + scn.duration
     end = cfg.end_of(scn) if end is None else end
     n_periods = round(end / period)
-    clock = _SimClock()
+    clock = ManualClock()
     rules = () if baseline else tuple(_shifted(r, start, stop) for r in scn.rules)
     first: list[float] = []
 

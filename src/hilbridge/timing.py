@@ -19,6 +19,27 @@ from dataclasses import dataclass
 Clock = Callable[[], float]
 
 
+class ManualClock:
+    """A clock that reads what it is set to: simulated time, a log's timestamps, tests.
+
+    Parameters
+    ----------
+    t : float
+        The time (s) it reads; set :attr:`t` or call :meth:`advance` to move it.
+    """
+
+    def __init__(self, t: float = 0.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> float:
+        """Move the clock ``dt`` s on; returns the new time."""
+        self.t += dt
+        return self.t
+
+
 class DeadlineTicker:
     """Absolute-deadline periodic ticker.
 

@@ -12,20 +12,30 @@ Bus selection follows python-can's own conventions, in this order:
    interface on channel ``hilbridge`` (both nodes must then run in one process).
 
 Nodes code against :class:`can.BusABC` only; nothing else in hilbridge calls ``can.Bus``.
+
+A bus that fails is named by :func:`classify_can_error` (``"interface_down"``, ``"bus_off"``,
+``"tx_full"``, ``"send_failed"``) and reopened by :class:`ReopeningBus`, the one reopen path:
+the deployed controller opens its bus with :func:`open_reopening_bus`, and the fault
+scenarios wrap their faulty bus in the same class.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import os
 import socket
+import threading
+import time
+from collections.abc import Callable
 from typing import Any
 
 import can
 import can.cli
 import can.util
 
+from hilbridge.core.safety import Backoff
 from hilbridge.errors import HilbridgeError
 
 log = logging.getLogger(__name__)
@@ -198,3 +208,203 @@ def is_in_process(kwargs: dict[str, Any]) -> bool:
         except can.CanInterfaceNotImplementedError:
             return False
     return interface == "virtual"
+
+
+def open_reopening_bus(**kwargs: Any) -> ReopeningBus:
+    """:func:`open_bus`, wrapped in a :class:`ReopeningBus` that reopens it the same way.
+
+    Raises
+    ------
+    BusError
+        The bus cannot be opened at all (the first open is not retried).
+    """
+    return ReopeningBus(lambda: open_bus(**kwargs))
+
+
+# --------------------------------------------------------------------------- faults
+
+
+def classify_can_error(exc: BaseException, bus: can.BusABC | None = None) -> str:
+    """Name a transport fault for :meth:`hilbridge.core.safety.SafetyMonitor.on_transport_fault`.
+
+    Returns ``"tx_full"`` (ENOBUFS: TX queue full), ``"interface_down"`` (ENETDOWN, ENODEV,
+    ENXIO: the interface went away), ``"bus_off"`` (the bus reports BusState.ERROR or the
+    error says bus-off), else ``"send_failed"``.
+    """
+    code = getattr(exc, "error_code", None)
+    if code is None:
+        code = getattr(exc, "errno", None)
+    if code is None and isinstance(exc.__cause__, OSError):
+        code = exc.__cause__.errno
+    if code == errno.ENOBUFS:
+        return "tx_full"
+    if code in (errno.ENETDOWN, errno.ENODEV, errno.ENXIO):
+        return "interface_down"
+    state = None
+    if bus is not None:
+        try:
+            state = bus.state
+        except Exception:  # noqa: BLE001 - a backend without state support
+            state = None
+    if state == can.BusState.ERROR or "bus-off" in str(exc).lower():
+        return "bus_off"
+    return "send_failed"
+
+
+class ReopeningBus(can.BusABC):
+    """A bus that survives its interface going down: closes it and reopens it with backoff.
+
+    The one reopen path of hilbridge: the controller command opens its bus with
+    :func:`open_reopening_bus`, and the fault scenarios wrap their faulty bus in it. A send or
+    receive that fails with "interface down" or "bus-off" (:func:`classify_can_error`)
+    closes the inner bus, re-raises once (so the node reports the transport fault and its
+    safety monitor stops the robot), and from then on every call tries to reopen when the
+    next :class:`~hilbridge.core.safety.Backoff` delay has passed. While the bus is down,
+    ``send`` raises ``CanOperationError`` (ENETDOWN) and ``recv`` waits out its timeout
+    (never busy-loops) and returns None. Other errors (TX queue full) pass through.
+
+    Parameters
+    ----------
+    factory : callable
+        Opens the inner bus (the transport's ``open_bus``); may raise ``can.CanError`` or
+        ``OSError`` while the interface is still down.
+    backoff : Backoff, optional
+        Reopen delays (default ``Backoff()``: 50 ms doubling to 2 s).
+    clock : callable
+        Monotonic time (s) for the backoff schedule.
+
+    Attributes
+    ----------
+    reopen_attempts, reopens : int
+        Attempts made / successful reopens.
+    down_reason : str or None
+        Why the bus is down (None while it is up).
+    """
+
+    def __init__(
+        self,
+        factory: Callable[[], can.BusABC],
+        backoff: Backoff | None = None,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        **kwargs: object,
+    ) -> None:
+        self.factory = factory
+        self.backoff = backoff if backoff is not None else Backoff()
+        self.clock = clock
+        self.reopen_attempts = 0
+        self.reopens = 0
+        self.down_reason: str | None = None
+        self._attempt = 0
+        self._next_try = 0.0
+        self._lock = threading.RLock()
+        self.inner: can.BusABC | None = factory()
+        # the inner bus's, so that code asking "is this SocketCAN?" gets its answer
+        self.channel_info = getattr(self.inner, "channel_info", "?")
+        super().__init__(channel=getattr(self.inner, "channel", None), **kwargs)  # type: ignore[arg-type]
+
+    @property
+    def last_send_dropped(self) -> bool:
+        """The inner bus dropped the last frame sent (a :class:`FaultyBus` inside)."""
+        return bool(getattr(self.inner, "last_send_dropped", False))
+
+    @property
+    def is_up(self) -> bool:
+        """True while an inner bus is open."""
+        return self.inner is not None
+
+    def _went_down(self, reason: str) -> None:
+        with self._lock:
+            inner, self.inner = self.inner, None
+            self.down_reason = reason
+            self._attempt = 0
+            self._next_try = self.clock() + self.backoff.delay(0)
+        if inner is not None:
+            try:
+                inner.shutdown()
+            except Exception:  # noqa: BLE001 - a broken interface may fail to close too
+                log.debug("closing a failed bus raised", exc_info=True)
+
+    def _try_reopen(self) -> bool:
+        with self._lock:
+            if self.inner is not None:
+                return True
+            if self.clock() < self._next_try:
+                return False
+            self.reopen_attempts += 1
+            try:
+                self.inner = self.factory()
+            except (can.CanError, OSError) as exc:
+                self._attempt += 1
+                self._next_try = self.clock() + self.backoff.delay(self._attempt)
+                log.debug("reopen attempt %d failed: %s", self.reopen_attempts, exc)
+                return False
+            self.reopens += 1
+            self.down_reason = None
+            if self._filters:
+                self.inner.set_filters(self._filters)  # the new socket has none
+            log.warning("bus reopened after %d attempt(s)", self._attempt + 1)
+            return True
+
+    def _fatal(self, exc: BaseException) -> str | None:
+        reason = classify_can_error(exc, self.inner)
+        return reason if reason in ("interface_down", "bus_off") else None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send, or raise CanOperationError (ENETDOWN) while down and not yet reopened."""
+        if not self._try_reopen():
+            raise can.CanOperationError(
+                f"bus down ({self.down_reason}), reopening", error_code=errno.ENETDOWN
+            )
+        inner = self.inner
+        assert inner is not None
+        try:
+            inner.send(msg, timeout)
+        except can.CanError as exc:
+            reason = self._fatal(exc)
+            if reason is not None:
+                self._went_down(reason)
+            raise
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self._try_reopen():
+            wait = max(0.0, self._next_try - self.clock())
+            time.sleep(min(wait, timeout) if timeout is not None else wait)
+            if not self._try_reopen():
+                return None, False
+        inner = self.inner
+        assert inner is not None
+        try:
+            msg = inner.recv(timeout)
+        except can.CanError as exc:
+            self._went_down(self._fatal(exc) or "interface_down")
+            raise
+        return msg, True  # the inner bus applied the filters
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        inner = self.inner
+        if inner is not None:
+            inner.set_filters(filters)
+
+    @property
+    def state(self) -> can.BusState:
+        """ERROR while down, else the inner bus's state."""
+        inner = self.inner
+        return can.BusState.ERROR if inner is None else inner.state
+
+    @state.setter
+    def state(self, new_state: can.BusState) -> None:
+        if self.inner is not None:
+            self.inner.state = new_state
+
+    def shutdown(self) -> None:
+        """Shut down the inner bus (if open) and this wrapper."""
+        if self._is_shutdown:
+            return
+        with self._lock:
+            inner, self.inner = self.inner, None
+        try:
+            if inner is not None:
+                inner.shutdown()
+        finally:
+            super().shutdown()

@@ -253,22 +253,24 @@ class _DyingBus(can.BusABC):
 
 def test_bus_failure_safe_stop_reopen_and_recover(make_bus: Callable[[], can.BusABC]) -> None:
     from hilbridge.core.safety import Backoff
+    from hilbridge.transport import ReopeningBus
 
     dying = _DyingBus(make_bus())
     reopened: list[can.BusABC] = []
 
     def reopen() -> can.BusABC:
+        if not dying.dead:
+            return dying  # the first open
         reopened.append(make_bus())
         return reopened[-1]
 
+    bus = ReopeningBus(reopen, Backoff(initial=0.01, maximum=0.02))
     node = ControllerNode(
-        dying,
+        bus,
         ControllerParams(),
         lockstep=True,
         brake_on_exit=False,
         record=True,
-        reopen=reopen,
-        backoff=Backoff(initial=0.01, maximum=0.02),
     )
     robot = RobotNode(make_bus(), lockstep=True, lockstep_timeout=0.3)
     ctl = ControllerThread(node)
@@ -289,6 +291,7 @@ def test_bus_failure_safe_stop_reopen_and_recover(make_bus: Callable[[], can.Bus
         assert all(d.running for d in robot.drives)
     finally:
         ctl.join()
+        bus.shutdown()
         dying.shutdown()
 
 

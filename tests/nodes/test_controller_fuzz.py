@@ -27,6 +27,7 @@ from hilbridge.core.params import ControllerParams
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.scenarios import CommandWatch
+from hilbridge.timing import ManualClock
 
 CODEC = Codec()
 KNOWN_IDS = sorted(
@@ -160,13 +161,6 @@ def test_decode_never_raises(msgs: list[can.Message]) -> None:
 _RX = Codec()
 
 
-class _Clock:
-    t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.lists(
@@ -183,7 +177,7 @@ def test_controller_receive_path(items: list[object]) -> None:
     channel = f"fuzz-controller-{next(_channels)}"
     c_bus = can.Bus(interface="virtual", channel=channel)
     feeder = can.Bus(interface="virtual", channel=channel)
-    clock = _Clock()
+    clock = ManualClock()
     watch = CommandWatch(clock)
     params = ControllerParams()
     sensor = Codec()

@@ -10,17 +10,10 @@ import can
 import pytest
 
 from hilbridge.codec import ID_BLOCK_MASK, Codec, PositionFrame, WheelCommandFrame
-from hilbridge.core.safety import Backoff, ControllerState
+from hilbridge.core.safety import ControllerState
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
-
-
-class _Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
+from hilbridge.timing import ManualClock
 
 
 class _Notifier:
@@ -30,7 +23,7 @@ class _Notifier:
 
     def __init__(self) -> None:
         self.kicks: list[float] = []
-        self.clock: _Clock | None = None
+        self.clock: ManualClock | None = None
 
     def ready(self) -> None: ...
     def status(self, text: str) -> None: ...
@@ -58,14 +51,14 @@ class _BrokenBus(can.BusABC):
         return None, False
 
 
-def _node(bus: can.BusABC, clock: _Clock, **kw: Any) -> tuple[ControllerNode, _Notifier]:
+def _node(bus: can.BusABC, clock: ManualClock, **kw: Any) -> tuple[ControllerNode, _Notifier]:
     notifier = _Notifier()
     notifier.clock = clock
     node = ControllerNode(bus, notifier=notifier, clock=clock, **kw)
     return node, notifier
 
 
-def _spin(node: ControllerNode, clock: _Clock, seconds: float, step: float = 0.01) -> None:
+def _spin(node: ControllerNode, clock: ManualClock, seconds: float, step: float = 0.01) -> None:
     for _ in range(round(seconds / step)):
         clock.t += step
         node.poll(0.0)
@@ -73,7 +66,7 @@ def _spin(node: ControllerNode, clock: _Clock, seconds: float, step: float = 0.0
 
 def test_watchdog_kicked_in_init_without_sensor(make_bus: Callable[[], can.BusABC]) -> None:
     """No position frame ever (INIT): the loop is alive, systemd must not restart it."""
-    clock = _Clock()
+    clock = ManualClock(100.0)
     node, notifier = _node(make_bus(), clock)
     _spin(node, clock, 3.0)
     assert node.state is ControllerState.INIT
@@ -84,7 +77,7 @@ def test_watchdog_kicked_in_init_without_sensor(make_bus: Callable[[], can.BusAB
 
 def test_watchdog_kicked_in_safe_stop(make_bus: Callable[[], can.BusABC]) -> None:
     """The sensor falls silent: SAFE_STOP, zero speed commanded, watchdog still fed."""
-    clock = _Clock()
+    clock = ManualClock(100.0)
     bus_c, bus_r = make_bus(), make_bus()
     node, notifier = _node(bus_c, clock)
     robot = Codec()
@@ -112,10 +105,10 @@ def test_watchdog_kicked_in_safe_stop(make_bus: Callable[[], can.BusABC]) -> Non
 @pytest.mark.parametrize("fail_recv, fail_send", [(True, False), (False, True)])
 def test_watchdog_not_kicked_on_dead_bus(fail_recv: bool, fail_send: bool) -> None:
     """A bus whose receive or send fails is not healthy: systemd may restart us."""
-    clock = _Clock()
+    clock = ManualClock(100.0)
     bus = _BrokenBus(fail_recv, fail_send)
     try:
-        node, notifier = _node(bus, clock, backoff=Backoff(initial=1e-4, maximum=1e-4))
+        node, notifier = _node(bus, clock)
         _spin(node, clock, 3.0)
         assert notifier.kicks == []
         assert node.state is ControllerState.SAFE_STOP

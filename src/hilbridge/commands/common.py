@@ -241,9 +241,18 @@ class NodeIO:
 
 @contextmanager
 def node_io(
-    args: argparse.Namespace, config: Config, command: str, kwargs: dict[str, Any], mode: str
+    args: argparse.Namespace,
+    config: Config,
+    command: str,
+    kwargs: dict[str, Any],
+    mode: str,
+    *,
+    reopen: bool = False,
 ) -> Iterator[NodeIO]:
     """Open the codec, the ``--log`` run log and the bus for one node; close them after.
+
+    With ``reopen`` the bus is a :class:`hilbridge.transport.ReopeningBus`: closed and
+    reopened with backoff when its interface goes down or off.
 
     Raises
     ------
@@ -252,7 +261,7 @@ def node_io(
     """
     from hilbridge.codec import Codec
     from hilbridge.logs import LogError
-    from hilbridge.transport import open_bus
+    from hilbridge.transport import open_bus, open_reopening_bus
 
     codec = Codec()
     run_log = None
@@ -266,7 +275,7 @@ def node_io(
         except (LogError, OSError) as exc:
             raise CommandError(f"--log {args.log}: {exc}") from exc
     try:
-        bus = open_bus(**kwargs)
+        bus = open_reopening_bus(**kwargs) if reopen else open_bus(**kwargs)
     except BaseException:
         if run_log is not None:
             run_log.close()

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_run_config(args)
 
     from hilbridge.nodes.controller import ControllerNode
-    from hilbridge.transport import describe, open_bus
+    from hilbridge.transport import describe
 
     check_options(args)
     kwargs = bus_kwargs(args, config)
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     applied = apply_timing(config.timing)
     stop = threading.Event()
     interrupted = install_stop_handlers(stop)
-    with node_io(args, config, "controller", kwargs, mode) as io:
+    with node_io(args, config, "controller", kwargs, mode, reopen=True) as io:
         node = ControllerNode(
             io.bus,
             config.controller,
@@ -84,16 +84,11 @@ def run(args: argparse.Namespace) -> int:
             listeners=[io.run_log] if io.run_log is not None else [],
             lockstep=mode == "lockstep",
             budget=None if args.budget_ms is None else args.budget_ms / 1e3,
-            reopen=lambda: open_bus(**kwargs),
             lockstep_timeout=args.lockstep_timeout,
             drives=config.drives,
         )
         startup = time.perf_counter() - t_start
-        try:
-            summary = node.run(stop, duration=args.duration)
-        finally:
-            if node.endpoint.bus is not io.bus:
-                node.endpoint.bus.shutdown()  # reopened after a bus failure
+        summary = node.run(stop, duration=args.duration)
     status = io.status
     summary.update(
         {

@@ -44,7 +44,6 @@ from hilbridge.core.params import ControllerParams, ParameterError
 from hilbridge.core.pipeline import ControllerCore, TickOutput
 from hilbridge.core.safety import (
     Action,
-    Backoff,
     ControllerState,
     Plausibility,
     SafetyMonitor,
@@ -53,7 +52,8 @@ from hilbridge.core.safety import (
 from hilbridge.drives.base import Drives, drives_class
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
-from hilbridge.timing import LatencyStats, RateLimitedLog
+from hilbridge.sdnotify import SystemdNotifier
+from hilbridge.timing import LatencyStats
 
 __all__ = ["ControllerNode", "ControllerTick"]
 
@@ -77,32 +77,15 @@ class ControllerTick:
     y_meas: float
 
 
-class _Notifier:
-    """No-op stand-in for :class:`hilbridge.sdnotify.SystemdNotifier`."""
-
-    watchdog_interval: float | None = None
-
-    def ready(self) -> None: ...
-    def watchdog(self) -> None: ...
-    def status(self, text: str) -> None: ...
-    def stopping(self) -> None: ...
-
-
-def _default_notifier() -> Any:
-    try:
-        from hilbridge.sdnotify import SystemdNotifier
-    except ImportError:  # pragma: no cover - optional module
-        return _Notifier()
-    return SystemdNotifier.from_env()
-
-
 class ControllerNode:
     """Controller event loop on one bus.
 
     Parameters
     ----------
     bus : can.BusABC
-        The bus (not owned: the caller shuts it down).
+        The bus (not owned: the caller shuts it down). The node does not reopen a failed
+        bus: a :class:`hilbridge.transport.ReopeningBus` (what ``hilbridge controller``
+        opens) does, while the node is in SAFE_STOP.
     params : ControllerParams
         Core parameters; ``params.rate_hz`` is the sensor rate of the time base.
     safety : SafetyParams, optional
@@ -123,12 +106,6 @@ class ControllerNode:
         Send zero-speed brake commands when the loop ends (False emulates a crash).
     notifier : optional
         A :class:`hilbridge.sdnotify.SystemdNotifier`; default ``SystemdNotifier.from_env()``.
-    reopen : callable, optional
-        Opens a new bus after the interface went down (bus-off, link down). Without it the
-        node keeps retrying the same bus. Either way it is in SAFE_STOP meanwhile and waits
-        ``backoff.delay(n)`` before attempt ``n``.
-    backoff : Backoff, optional
-        Reopen backoff policy (:class:`hilbridge.core.safety.Backoff`).
     clock : callable
         Monotonic wall clock (s).
     rx_filters : bool, optional
@@ -157,8 +134,6 @@ class ControllerNode:
         record: bool = False,
         brake_on_exit: bool = True,
         notifier: Any = None,
-        reopen: Callable[[], can.BusABC] | None = None,
-        backoff: Backoff | None = None,
         clock: Callable[[], float] = time.monotonic,
         rx_filters: bool | None = None,
         drives: DrivesConfig | None = None,
@@ -194,14 +169,9 @@ class ControllerNode:
         self.record = record
         self.ticks: list[ControllerTick] = []
         self.brake_on_exit = brake_on_exit
-        self.notifier = notifier if notifier is not None else _default_notifier()
+        self.notifier = notifier if notifier is not None else SystemdNotifier.from_env()
         self.clock = clock
-        self.reopen = reopen
-        self.backoff = backoff if backoff is not None else Backoff()
-        self.reopens = 0
         self._stop: threading.Event | None = None
-        self._reopen_attempt = 0
-        self._warn = RateLimitedLog(log)
 
         self.k: int | None = None  # sensor periods since the first accepted position
         self.k_core = -1  # last sensor index given to the core
@@ -239,6 +209,15 @@ class ControllerNode:
 
     def _on_transport_fault(self, reason: str, exc: BaseException) -> None:
         self.safety.on_transport_fault(self._now(), reason)
+        if reason in ("interface_down", "bus_off"):
+            # frames missed while the bus is down are not counted as lost: the plausibility
+            # check's last position tells nothing about the first one after the outage
+            self.plausibility.reset()
+
+    @property
+    def reopens(self) -> int:
+        """How often the bus was reopened after a failure (its ``reopens``; 0 for other buses)."""
+        return int(getattr(self.endpoint.bus, "reopens", 0))
 
     @property
     def state(self) -> ControllerState:
@@ -440,9 +419,13 @@ class ControllerNode:
             wait = min(wait, _DRIVE_TICK)  # heartbeats and start-up steps are due
         msg = self.endpoint.recv_message(wait)
         if self.endpoint.down:
-            self._recover_bus()
+            # the bus failed (the monitor is in SAFE_STOP): do not spin on it; reopening is
+            # the bus's own job (transport.ReopeningBus)
+            if self._stop is not None:
+                self._stop.wait(min(wait, self.period))
+            else:
+                time.sleep(min(wait, self.period))
             return False
-        self._reopen_attempt = 0
         if msg is None:
             if self._timeout() <= 0.0:
                 self.on_timer()
@@ -495,33 +478,6 @@ class ControllerNode:
                 self.safety.on_transport_fault(self._now(), "error_frame")
         else:
             self.other_frames += 1
-
-    def _recover_bus(self) -> None:
-        """The bus failed (SAFE_STOP already): back off, then reopen it if we can."""
-        delay = self.backoff.delay(self._reopen_attempt)
-        self._reopen_attempt += 1
-        if self._stop is not None:
-            self._stop.wait(delay)  # a stop request cuts the backoff short
-        else:
-            time.sleep(delay)
-        if self.reopen is None:
-            return
-        old = self.endpoint.bus
-        try:
-            old.shutdown()
-        except Exception as exc:  # noqa: BLE001 - a broken bus may fail to close too
-            self._warn.warning("shutdown", "controller: closing the failed bus: %s", exc)
-        try:
-            self.endpoint.bus = self.reopen()
-        except (can.CanError, OSError, ValueError) as exc:
-            self._warn.warning("reopen", "controller: reopening the bus failed: %s", exc)
-            self.endpoint.bus = old  # keep a bus object; the next recv fails again
-            return
-        self.reopens += 1
-        self.endpoint.down = False
-        self.endpoint.apply_receive_filters("controller", self.rx_filters)
-        self.plausibility.reset()
-        log.warning("controller: bus reopened (attempt %d)", self._reopen_attempt)
 
     def run(
         self,

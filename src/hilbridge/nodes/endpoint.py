@@ -10,7 +10,6 @@ returns ``None``. Only ``shutdown`` of the bus is left to the owner of the bus.
 
 from __future__ import annotations
 
-import errno
 import logging
 import time
 from collections import Counter
@@ -21,8 +20,9 @@ import can
 
 from hilbridge.codec import Codec, Encoded, Frame, Rejection
 from hilbridge.timing import RateLimitedLog
+from hilbridge.transport import classify_can_error
 
-__all__ = ["Endpoint", "Listener", "classify_can_error", "send_every"]
+__all__ = ["Endpoint", "Listener", "send_every"]
 
 Listener = Callable[[can.Message], None]
 
@@ -39,33 +39,6 @@ class Setpoint(Protocol):
 FaultHandler = Callable[[str, BaseException], None]
 
 log = logging.getLogger(__name__)
-
-
-def classify_can_error(exc: BaseException, bus: can.BusABC | None = None) -> str:
-    """Name a transport fault for :meth:`hilbridge.core.safety.SafetyMonitor.on_transport_fault`.
-
-    Returns ``"tx_full"`` (ENOBUFS: TX queue full), ``"interface_down"`` (ENETDOWN, ENODEV,
-    ENXIO: the interface went away), ``"bus_off"`` (the bus reports BusState.ERROR or the
-    error says bus-off), else ``"send_failed"``.
-    """
-    code = getattr(exc, "error_code", None)
-    if code is None:
-        code = getattr(exc, "errno", None)
-    if code is None and isinstance(exc.__cause__, OSError):
-        code = exc.__cause__.errno
-    if code == errno.ENOBUFS:
-        return "tx_full"
-    if code in (errno.ENETDOWN, errno.ENODEV, errno.ENXIO):
-        return "interface_down"
-    state = None
-    if bus is not None:
-        try:
-            state = bus.state
-        except Exception:  # noqa: BLE001 - a backend without state support
-            state = None
-    if state == can.BusState.ERROR or "bus-off" in str(exc).lower():
-        return "bus_off"
-    return "send_failed"
 
 
 def send_every(codec: Codec, name: str, period: float, default: int) -> int:
