@@ -41,15 +41,6 @@ def test_encode_wheel_rejects_unknown_unit() -> None:
         Codec().encode_wheel(4, 0.0, 0.0)
 
 
-def test_encode_controller_status_equals_encode() -> None:
-    fast, slow = Codec(), Codec()
-    for i, v in enumerate(VALUES):
-        args = (ControllerState(i % 4), abs(v) * 3, v, -v, v * 9, i * 400)
-        msg, sat = fast.encode_controller_status(*args)
-        enc = slow.encode(ControllerStatusFrame(*args))
-        assert bytes(msg.data) == bytes(enc.message.data) and sat == enc.saturated
-
-
 def test_encode_with_counter() -> None:
     """counter=: the frame carries that counter, the codec's own sequence does not move."""
     tx, rx = Codec(), Codec()

@@ -35,3 +35,13 @@ def test_paper_circle_is_section5() -> None:
     assert (r.x, r.y) == (2 * math.sin(1.0), 2 * math.cos(1.0))
     speed = math.hypot(r.dx, r.dy)
     assert speed == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("kind", ["paper_circle", "circle", "figure_eight", "straight_turn"])
+def test_positions_sample_the_reference(kind: str) -> None:
+    traj = make_trajectory(TrajectorySpec(kind=kind))
+    t = [0.0, 0.37, 5.0, 12.5]
+    xy = traj.positions(t)
+    assert xy.shape == (4, 2)
+    assert [tuple(row) for row in xy] == [tuple(traj.ref(tk)[:2]) for tk in t]
+    assert traj.positions([]).shape == (0, 2)

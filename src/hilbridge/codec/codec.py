@@ -277,27 +277,6 @@ class Codec(DbcCodec):
         }
         return self.pack(spec, data, counter), tuple(saturated)
 
-    def encode_controller_status(
-        self,
-        state: int,
-        error: float,
-        p3_hat: float,
-        p4_hat: float,
-        latency_ms: float,
-        overruns: int,
-    ) -> tuple[can.Message, tuple[str, ...]]:
-        """``encode(ControllerStatusFrame(...))`` without the objects: ``(message, saturated)``."""
-        values = {
-            "State": state,
-            "Error": error,
-            "P3Hat": p3_hat,
-            "P4Hat": p4_hat,
-            "Latency": latency_ms,
-            "Overruns": overruns,
-        }
-        encoded = self.encode_values(self._spec(ControllerStatusFrame), values)
-        return encoded.message, encoded.saturated
-
     def _encode_wheel(self, frame: WheelCommandFrame, counter: int | None) -> Encoded:
         msg, saturated = self.encode_wheel(
             DriveUnit(frame.unit),
@@ -336,14 +315,15 @@ class Codec(DbcCodec):
     def _encode_controller_status(
         self, frame: ControllerStatusFrame, counter: int | None
     ) -> Encoded:
-        if counter is not None:
-            raise ValueError(
-                f"counter: {self._spec(ControllerStatusFrame).name} has no E2E counter"
-            )
-        msg, saturated = self.encode_controller_status(
-            frame.state, frame.error, frame.p3_hat, frame.p4_hat, frame.latency_ms, frame.overruns
-        )
-        return Encoded(msg, saturated)
+        values = {
+            "State": frame.state,
+            "Error": frame.error,
+            "P3Hat": frame.p3_hat,
+            "P4Hat": frame.p4_hat,
+            "Latency": frame.latency_ms,
+            "Overruns": frame.overruns,
+        }
+        return self.encode_values(self._spec(ControllerStatusFrame), values, counter=counter)
 
     def _encode_heartbeat(self, frame: HeartbeatFrame, counter: int | None) -> Encoded:
         try:

@@ -6,7 +6,10 @@ All references are functions of the controller time ``t`` (s, 0 at the first sam
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import NamedTuple, Protocol
+
+import numpy as np
 
 from hilbridge.core.params import TrajectorySpec
 
@@ -39,8 +42,12 @@ class Trajectory(Protocol):
         """Reference at time ``t`` (s)."""
         ...
 
+    def positions(self, t: Iterable[float]) -> np.ndarray:
+        """Reference positions ``(x_d, y_d)`` (m) at the times ``t`` (s), shape (n, 2)."""
+        return np.array([self.ref(float(tk))[:2] for tk in t], dtype=float).reshape(-1, 2)
 
-class PaperCircle:
+
+class PaperCircle(Trajectory):
     """Section 5: ``x_d = 2 sin t, y_d = 2 cos t`` (2 m circle, clockwise, 2 m/s)."""
 
     def ref(self, t: float) -> RefPoint:
@@ -49,7 +56,7 @@ class PaperCircle:
         return RefPoint(2.0 * s, 2.0 * c, 2.0 * c, -2.0 * s, -2.0 * s, -2.0 * c)
 
 
-class Circle:
+class Circle(Trajectory):
     """Counter-clockwise circle of radius ``r`` (m) at path speed ``speed`` (m/s).
 
     ``x_d = cx + r cos(w t), y_d = cy + r sin(w t)``, ``w = speed / r``.
@@ -67,7 +74,7 @@ class Circle:
         )
 
 
-class FigureEight:
+class FigureEight(Trajectory):
     """Lemniscate of Gerono: ``x_d = cx + a sin(w t), y_d = cy + (a/2) sin(2 w t)``.
 
     ``a`` is the half width (m); ``w = speed / (a sqrt 2)`` makes the speed at the crossing
@@ -92,7 +99,7 @@ class FigureEight:
         )
 
 
-class StraightTurn:
+class StraightTurn(Trajectory):
     """Straight along +x from ``(cx, cy)`` for ``length`` m, then a left circular turn.
 
     Constant path speed ``speed`` (m/s); turn radius ``radius`` (m). The acceleration jumps

@@ -36,6 +36,7 @@ from hilbridge.codec import (
     NODE_CONTROLLER,
     POSITION_QUALITY_INVALID,
     Codec,
+    ControllerStatusFrame,
     HeartbeatFrame,
     PositionFrame,
     Rejection,
@@ -296,20 +297,14 @@ class ControllerNode:
 
     def _send_status(self, out: TickOutput | None) -> None:
         stats = self.stats
-        # = send(ControllerStatusFrame(...)), without building the frame (every 2nd tick)
-        if out is not None:
-            self.endpoint.send_controller_status(
-                self.safety.state,
-                math.hypot(out.e_x, out.e_y),
-                out.p3_hat,
-                out.p4_hat,
-                stats.last * 1e3,
-                stats.overruns,
-            )
+        if out is None:
+            error, p3, p4 = 0.0, 0.0, 1.0
         else:
-            self.endpoint.send_controller_status(
-                self.safety.state, 0.0, 0.0, 1.0, stats.last * 1e3, stats.overruns
-            )
+            error, p3, p4 = math.hypot(out.e_x, out.e_y), out.p3_hat, out.p4_hat
+        status = ControllerStatusFrame(
+            self.safety.state, error, p3, p4, stats.last * 1e3, stats.overruns
+        )
+        self.endpoint.send(status)
 
     def _send_heartbeat(self) -> None:
         self._hb_alive = (self._hb_alive + 1) % 256

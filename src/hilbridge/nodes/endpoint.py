@@ -234,23 +234,6 @@ class Endpoint:
             sent += send(msg)
         return sent
 
-    def send_controller_status(
-        self,
-        state: int,
-        error: float,
-        p3_hat: float,
-        p4_hat: float,
-        latency_ms: float,
-        overruns: int,
-    ) -> bool:
-        """``send(ControllerStatusFrame(...))`` without building the frame."""
-        msg, saturated = self.codec.encode_controller_status(
-            state, error, p3_hat, p4_hat, latency_ms, overruns
-        )
-        if saturated:
-            self.saturated.update(saturated)
-        return self.send_message(msg)
-
     def send_message(self, msg: can.Message) -> bool:
         """Send a raw message (already encoded); return False if the bus refused it."""
         try:

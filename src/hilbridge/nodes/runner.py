@@ -113,7 +113,7 @@ def tracking_metrics(
     t = np.arange(len(robot.samples)) * (1.0 / controller.rate_hz)  # controller time
     truth = np.array([(s.x, s.y) for s in robot.samples])
     meas = np.array([(s.x_meas, s.y_meas) for s in robot.samples])
-    ref = np.array([tuple(traj.ref(float(tk))[:2]) for tk in t])
+    ref = traj.positions(t)
     return {
         "rms_ss": rms_ss(t, truth - ref, t_ss),
         "max_ss": max_ss(t, truth - ref, t_ss),

@@ -16,7 +16,7 @@ import numpy as np
 from hilbridge.core.safety import ControllerState
 
 if TYPE_CHECKING:
-    from hilbridge.commands.report import ReportData
+    from hilbridge.report import ReportData
 
 __all__ = ["plot_report"]
 
@@ -51,8 +51,8 @@ def plot_report(data: ReportData, out: str | Path) -> list[Path]:
     heading of the measured path), ``rejections.png`` (rejected and lost frames over time,
     controller state).
     """
-    from hilbridge.commands.report import tracking_errors
     from hilbridge.core.trajectory import make_trajectory
+    from hilbridge.report import tracking_errors
 
     out = Path(out)
     written: list[Path] = []
@@ -62,7 +62,7 @@ def plot_report(data: ReportData, out: str | Path) -> list[Path]:
     x, y = _arr(pos["x"]), _arr(pos["y"])
     traj = make_trajectory(data.trajectory)
     t_ref = np.linspace(0.0, max(data.t_end, data.period), 2000)
-    ref = np.array([tuple(traj.ref(float(tk))[:2]) for tk in t_ref])
+    ref = traj.positions(t_ref)
 
     # --- path against reference
     fig, axes = _fig(1, 1, 7.0, 6.5, f"{name}: path (reference from {data.source})")

@@ -43,7 +43,7 @@ def plot_run(result: RunResult, path: str | Path) -> Path:
     xm = np.array([r.x_meas for r in samples])
     ym = np.array([r.y_meas for r in samples])
     traj = make_trajectory(ctl.params.trajectory)
-    ref = np.array([tuple(traj.ref(float(tk))[:2]) for tk in t]) if len(t) else np.zeros((0, 2))
+    ref = traj.positions(t)
 
     fig = Figure(figsize=(11.0, 8.0), dpi=100, layout="constrained")
     axes = fig.subplots(2, 2)
