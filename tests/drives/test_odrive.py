@@ -11,7 +11,7 @@ import cantools
 import pytest
 from drives_harness import Loop
 
-from hilbridge.codec_odrive import DEFAULT_NODE_IDS, OdriveCodec, dbc_text
+from hilbridge.codec.odrive import DEFAULT_NODE_IDS, OdriveCodec, dbc_text
 from hilbridge.core.drive import DriveParams
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.idplan import IdUse, check

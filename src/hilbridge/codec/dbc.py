@@ -64,8 +64,10 @@ def default_dbc_path() -> Path:
     return Path(__file__).resolve().parents[3] / "dbc" / "hilbridge.dbc"
 
 
-def load_dbc(path: str | os.PathLike[str]) -> cantools.database.can.Database:
-    """Load a DBC in cantools' strict mode.
+def load_dbc(
+    path: str | os.PathLike[str], text: str | None = None
+) -> cantools.database.can.Database:
+    """Load a DBC in cantools' strict mode: the file ``path``, or ``text`` (``path`` names it).
 
     Raises
     ------
@@ -73,7 +75,10 @@ def load_dbc(path: str | os.PathLike[str]) -> cantools.database.can.Database:
         The file is missing, not a DBC, or breaks cantools' strict checks.
     """
     try:
-        db = cantools.database.load_file(str(path), strict=True)
+        if text is not None:
+            db = cantools.database.load_string(text, database_format="dbc", strict=True)
+        else:
+            db = cantools.database.load_file(str(path), strict=True)
     except FileNotFoundError as exc:
         raise CodecError(f"DBC not found: {path}") from exc
     except Exception as exc:
@@ -109,7 +114,7 @@ class SignalSpec:
         self.hi: float = float(signal.maximum) if signal.maximum is not None else hi
         # a decoded value may differ from the range limit by rounding of the raw value
         self.tol: float = 0.5 * abs(scale)
-        self.is_int: bool = scale == 1 and offset == 0
+        self.is_int: bool = scale == 1 and offset == 0 and not signal.is_float
         # every raw value decodes within the DBC range: no range check on decode
         self.raw_covered: bool = self.lo - self.tol <= lo and hi <= self.hi + self.tol
 
@@ -203,6 +208,8 @@ class DbcCodec:
     ----------
     dbc_path : str or os.PathLike
         DBC file, loaded once in cantools' strict mode.
+    text : str, optional
+        DBC text to load instead of the file (``dbc_path`` then names it in messages).
     id_offset : int
         Added to every DBC frame ID (e.g. ``node_id << 5`` for a DBC written for node 0).
     max_delta_counter : int
@@ -236,13 +243,14 @@ class DbcCodec:
         self,
         dbc_path: str | os.PathLike[str],
         *,
+        text: str | None = None,
         id_offset: int = 0,
         max_delta_counter: int = DEFAULT_MAX_DELTA_COUNTER,
     ) -> None:
         self._rx = CounterReceiver(max_delta_counter)
         self._tx = CounterSender()
         self.dbc_path = Path(dbc_path)
-        self.db = load_dbc(self.dbc_path)
+        self.db = load_dbc(self.dbc_path, text)
         self.max_delta_counter = max_delta_counter
         self.id_offset = id_offset
         try:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from hilbridge.codec_odrive import (
+from hilbridge.codec.odrive import (
     AXIS_STATE_CLOSED_LOOP_CONTROL,
     AXIS_STATE_IDLE,
     CONTROL_MODE_POSITION,

@@ -1,8 +1,4 @@
-"""ODrive CANSimple frames through cantools and ``dbc/odrive-cansimple.dbc`` (codec layer).
-
-Minimal adapter until the codec package (issue 11) offers a reusable DBC codec: then this
-moves there. Like :mod:`hilbridge.codec` it is the only code here that touches cantools for
-its DBC.
+"""ODrive CANSimple frames through ``dbc/odrive-cansimple.dbc``: a :class:`DbcCodec` of its own.
 
 Protocol facts (firmware 0.6): message ID ``node_id << 5 | cmd_id``; layouts and units from
 ``odriverobotics/odrive_can``, ``odrive_base/include/can_simple_messages.hpp`` (all signals
@@ -13,15 +9,15 @@ checked-in file is its output for the default node IDs 0x10..0x17 (a test keeps 
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import can
-import cantools
+
+from hilbridge.codec.dbc import DbcCodec
+from hilbridge.codec.frames import Rejection
 
 __all__ = [
     "AXIS_STATE_CLOSED_LOOP_CONTROL",
@@ -202,11 +198,11 @@ def default_odrive_dbc_path() -> Path:
     env = os.environ.get("HILBRIDGE_ODRIVE_DBC")
     if env:
         return Path(env)
-    here = Path(__file__).resolve().parent
-    packaged = here / "data" / "odrive-cansimple.dbc"
+    package = Path(__file__).resolve().parents[1]
+    packaged = package / "data" / "odrive-cansimple.dbc"
     if packaged.exists():
         return packaged
-    return here.parents[1] / "dbc" / "odrive-cansimple.dbc"
+    return package.parents[1] / "dbc" / "odrive-cansimple.dbc"
 
 
 @dataclass(frozen=True)
@@ -218,8 +214,8 @@ class OdriveFrame:
     signals: Mapping[str, float]
 
 
-class OdriveCodec:
-    """Encode and decode CANSimple frames of the given node IDs with cantools.
+class OdriveCodec(DbcCodec):
+    """Encode and decode CANSimple frames of the given node IDs.
 
     Parameters
     ----------
@@ -230,49 +226,36 @@ class OdriveCodec:
 
     def __init__(self, node_ids: Iterable[int] = DEFAULT_NODE_IDS) -> None:
         self.node_ids = tuple(sorted(set(node_ids)))
-        if self.node_ids == DEFAULT_NODE_IDS and default_odrive_dbc_path().exists():
-            db = cantools.database.load_file(str(default_odrive_dbc_path()), strict=True)
+        path = default_odrive_dbc_path()
+        if self.node_ids == DEFAULT_NODE_IDS and path.exists():
+            super().__init__(path)
         else:
-            db = cantools.database.load_string(dbc_text(self.node_ids), strict=True)
-        assert isinstance(db, cantools.database.can.Database)
-        self.db = db
-        self._by_key = {}
-        self._by_id = {}
-        for m in self.db.messages:
-            node, cmd = m.name[4:].split("_", 1)
-            self._by_key[(int(node), cmd)] = m
-            self._by_id[m.frame_id] = (int(node), cmd, m)
-        self.rejected = 0
+            super().__init__(path, text=dbc_text(self.node_ids))
+        for spec in self.specs.values():  # messages are named Node<id>_<Command>
+            node, command = spec.name[4:].split("_", 1)
+            spec.kind, spec.key = command, int(node)
+
+    @property
+    def rejected(self) -> int:
+        """Frames on an ODrive ID that could not be decoded (wrong length, remote, ...)."""
+        return sum(n for reason, n in self.rejections.items() if reason != "unknown_id")
 
     def frame_ids(self) -> frozenset[int]:
         """Every ID of the DBC."""
-        return frozenset(self._by_id)
+        return frozenset(self.specs)
 
     def encode(self, node_id: int, command: str, **signals: float) -> can.Message:
-        """One frame; non-finite floats are sent as 0 (the drive must never get NaN)."""
-        m = self._by_key[(node_id, command)]
-        values: dict[str, Any] = {}
-        for s in m.signals:
-            v = signals.get(s.name, 0)
-            if not math.isfinite(v):
-                v = 0.0
-            values[s.name] = v
-        data = m.encode(values, scaling=True, strict=True) if m.signals else b""
-        return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+        """One frame; a missing signal is 0, a non-finite one is sent as 0 (never NaN)."""
+        spec = self.spec(f"Node{node_id}_{command}")
+        values = {name: signals.get(name, 0.0) for name in spec.signals}
+        return self.encode_values(spec, values).message
 
     def decode(self, msg: can.Message) -> OdriveFrame | None:
-        """The frame of ``msg``, or None (not ours, wrong length, remote: counted)."""
-        entry = self._by_id.get(msg.arbitration_id)
-        if entry is None or msg.is_extended_id:
+        """The frame of ``msg``, or None (not ours; or wrong length, remote: counted)."""
+        if msg.arbitration_id not in self.specs or msg.is_extended_id:
             return None
-        node, cmd, m = entry
-        if msg.is_remote_frame or len(msg.data) != m.length:
-            self.rejected += 1
+        decoded = self.decode_values(msg)
+        if isinstance(decoded, Rejection):
             return None
-        try:
-            sig = m.decode(bytes(msg.data), decode_choices=False, scaling=True)
-        except Exception:  # noqa: BLE001 - cantools raises several types on bad data
-            self.rejected += 1
-            return None
-        assert isinstance(sig, dict)
-        return OdriveFrame(node, cmd, {k: float(v) for k, v in sig.items()})  # type: ignore[arg-type]
+        spec, values, _, _ = decoded
+        return OdriveFrame(spec.key, spec.kind, {k: float(v) for k, v in values.items()})
