@@ -5,12 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import enum
-import math
-import os
-import subprocess
-import sys
 import tomllib
-import warnings
 from pathlib import Path
 from typing import Any, Literal
 
@@ -21,10 +16,8 @@ from hilbridge.config import (
     BusParams,
     Config,
     ConfigError,
-    TimingParams,
     add_config_arguments,
     apply_overrides,
-    apply_timing,
     config_from_args,
     default_toml,
     from_mapping,
@@ -83,7 +76,7 @@ def test_default_toml_carries_field_docs() -> None:
     # a numpydoc Attributes entry of core params, and one of ours
     assert "Wheelbase, front to rear axle (m)" in text
     assert "SCHED_FIFO priority 1..99" in text
-    assert '(one of "realtime", "lockstep")' in text
+    assert '(one of "auto", "realtime", "lockstep")' in text
     assert "[controller.observer]" in text
 
 
@@ -137,7 +130,11 @@ def test_unknown_section_suggests(tmp_path: Path) -> None:
         ("[controller]\nobserver = 1.1\n", "controller.observer", "expected a table"),
         ("[timing]\ncpu_affinity = 1\n", "timing.cpu_affinity", "expected an array"),
         ('[timing]\ncpu_affinity = [0, "1"]\n', "timing.cpu_affinity[1]", "expected an integer"),
-        ('[timing]\nmode = "fast"\n', "timing.mode", "must be one of 'realtime', 'lockstep'"),
+        (
+            '[timing]\nmode = "fast"\n',
+            "timing.mode",
+            "must be one of 'auto', 'realtime', 'lockstep'",
+        ),
         ("[controller.smc]\nk1 = nan\n", "controller.smc.k1", "got nan"),
     ],
 )
@@ -193,12 +190,17 @@ def test_config_error_is_a_value_error_not_a_crash(tmp_path: Path) -> None:
         assert isinstance(_error(tmp_path, text), ValueError)
 
 
-def test_rate_alone_sets_sensor_rate_and_period(tmp_path: Path) -> None:
+def test_the_rate_is_stored_once(tmp_path: Path) -> None:
+    """controller.rate_hz is the one rate: no other key of the configuration holds it."""
+    text = default_toml()
+    assert text.count("rate_hz =") == 1 and "sensor_period =" not in text
+    assert "sensor_rate_hz =" not in text
     cfg = load_config(_write(tmp_path, "[controller]\nrate_hz = 200\n"))
-    assert cfg.robot.sensor_rate_hz == 200.0
-    assert cfg.safety.sensor_period == pytest.approx(0.005)
+    assert cfg.controller.rate_hz == 200.0
     cfg2 = apply_overrides(Config(), **{"controller.rate_hz": 50})
-    assert cfg2.robot.sensor_rate_hz == 50.0 and cfg2.safety.sensor_period == 0.02
+    assert cfg2.controller.rate_hz == 50.0
+    with pytest.raises(ConfigError, match="robot.sensor_rate_hz: not a setting"):
+        apply_overrides(Config(), **{"robot.sensor_rate_hz": 50})
 
 
 def test_apply_overrides_revalidates_and_skips_none() -> None:
@@ -328,53 +330,6 @@ def test_merge_path_does_not_double_the_table() -> None:
     assert cfgmod._merge_path("", "bus.bitrate") == "bus.bitrate"
 
 
-@pytest.fixture
-def child() -> Any:
-    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
-    yield proc
-    proc.kill()
-    proc.wait()
-
-
-def test_apply_timing_affinity_on_a_child(child: subprocess.Popen[bytes]) -> None:
-    cpu = min(os.sched_getaffinity(0))
-    assert apply_timing(TimingParams(cpu_affinity=(cpu,)), pid=child.pid) == [
-        f"cpu_affinity=[{cpu}]"
-    ]
-    assert os.sched_getaffinity(child.pid) == {cpu}
-
-
-def test_apply_timing_fails_soft(child: subprocess.Popen[bytes]) -> None:
-    with pytest.warns(RuntimeWarning, match="timing.cpu_affinity: not applied"):
-        assert apply_timing(TimingParams(cpu_affinity=(4095,)), pid=child.pid) == []
-    # SCHED_FIFO on a child (never on the test process: the machine is shared)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        applied = apply_timing(TimingParams(sched_fifo=1), pid=child.pid)
-    if applied == ["sched_fifo=1"]:  # privileged (CAP_SYS_NICE): it really took effect
-        assert os.sched_getscheduler(child.pid) == os.SCHED_FIFO
-        assert not caught
-    else:
-        assert applied == []
-        assert any("CPUSchedulingPolicy" in str(w.message) for w in caught)
-
-
-def test_mlock_failure_is_a_warning(monkeypatch: pytest.MonkeyPatch) -> None:
-    def refuse() -> None:
-        raise OSError(12, "Cannot allocate memory")
-
-    monkeypatch.setattr(cfgmod, "_mlockall", refuse)
-    with pytest.warns(RuntimeWarning, match="LimitMEMLOCK=infinity"):
-        assert apply_timing(TimingParams(mlock=True)) == []
-
-
-def test_no_timing_does_nothing() -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        assert apply_timing(TimingParams()) == []
-    assert math.isfinite(Config().safety.sensor_period)
-
-
 @pytest.mark.parametrize(
     ("text", "field", "words"),
     [
@@ -401,8 +356,3 @@ def test_integer_beyond_the_str_limit_is_a_config_error(tmp_path: Path) -> None:
     assert key == "noise.seed" and isinstance(value, str)
     with pytest.raises(ConfigError, match="noise.seed: expected an integer"):
         apply_overrides(Config(), **{key: value})
-
-
-def test_apply_timing_huge_cpu_number_fails_soft() -> None:
-    with pytest.warns(RuntimeWarning, match="timing.cpu_affinity: not applied"):
-        assert apply_timing(TimingParams(cpu_affinity=(2**70,)), pid=0) == []

@@ -16,8 +16,8 @@ The last kind is the dataclass's own :class:`~hilbridge.core.params.ParameterErr
 re-raised with the path of the table it was built from.
 
 This module also holds the two parameter sets that are not numerics, :class:`BusParams` and
-:class:`TimingParams`, and :func:`apply_timing`, which applies SCHED_FIFO, CPU affinity and
-memory locking to the running process, each failing soft with a warning.
+:class:`TimingParams` (the process that runs the controller applies the latter:
+:func:`hilbridge.commands.controller.apply_timing`).
 """
 
 from __future__ import annotations
@@ -32,13 +32,11 @@ import json
 import math
 import os
 import re
-import sys
 import textwrap
 import tomllib
 import types
 import typing
-import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
@@ -57,7 +55,6 @@ __all__ = [
     "TimingParams",
     "add_config_arguments",
     "apply_overrides",
-    "apply_timing",
     "config_from_args",
     "default_toml",
     "from_mapping",
@@ -163,7 +160,8 @@ class TimingParams:
     ----------
     mode : str
         "realtime": tick on the wall clock / on arriving frames; "lockstep": the runner
-        advances both nodes one sensor period at a time (deterministic, as fast as possible).
+        advances both nodes one sensor period at a time (deterministic, as fast as possible);
+        "auto": lockstep on python-can's in-process virtual bus, real time on any other.
     sched_fifo : int
         SCHED_FIFO priority 1..99 for the controller process; 0 leaves the default
         scheduler. Needs CAP_SYS_NICE or a unit with CPUSchedulingPolicy=fifo.
@@ -174,15 +172,15 @@ class TimingParams:
         needs LimitMEMLOCK=infinity in the unit (or CAP_IPC_LOCK).
     """
 
-    mode: Literal["realtime", "lockstep"] = "realtime"
+    mode: Literal["auto", "realtime", "lockstep"] = "auto"
     sched_fifo: int = 0
     cpu_affinity: tuple[int, ...] = ()
     mlock: bool = False
 
     def __post_init__(self) -> None:
-        if self.mode not in ("realtime", "lockstep"):
+        if self.mode not in ("auto", "realtime", "lockstep"):
             raise ParameterError(
-                "timing.mode", f"must be 'realtime' or 'lockstep', got {self.mode!r}"
+                "timing.mode", f"must be 'auto', 'realtime' or 'lockstep', got {self.mode!r}"
             )
         if not 0 <= self.sched_fifo <= 99:
             raise ParameterError(
@@ -199,9 +197,9 @@ class TimingParams:
 class Config:
     """Everything one TOML file configures; every table is optional.
 
-    The sensor rate appears in three places (the controller's ``rate_hz``, the virtual
-    robot's ``sensor_rate_hz`` and the safety monitor's ``sensor_period``) because each
-    core module is configured on its own; the file must keep them consistent.
+    The sensor rate is stored once, as ``controller.rate_hz``: the controller runs on every
+    position frame, and the nodes give the same rate to the virtual robot's sensor and the
+    safety monitor.
 
     Attributes
     ----------
@@ -237,23 +235,6 @@ class Config:
     bus: BusParams = field(default_factory=BusParams)
     timing: TimingParams = field(default_factory=TimingParams)
     drives: DrivesConfig = field(default_factory=DrivesConfig)
-
-    def __post_init__(self) -> None:
-        rate = self.controller.rate_hz
-        # one sensor rate: the controller's t = k / rate relies on it (docs/design.md)
-        if not math.isclose(self.robot.sensor_rate_hz, rate, rel_tol=1e-9):
-            raise ParameterError(
-                "robot.sensor_rate_hz",
-                f"must equal controller.rate_hz ({rate} Hz), got {self.robot.sensor_rate_hz} "
-                "(set controller.rate_hz alone and the others follow it)",
-            )
-        if not math.isclose(self.safety.sensor_period * rate, 1.0, rel_tol=1e-6):
-            raise ParameterError(
-                "safety.sensor_period",
-                f"must equal 1 / controller.rate_hz ({1.0 / rate!r} s), "
-                f"got {self.safety.sensor_period} "
-                "(set controller.rate_hz alone and the others follow it)",
-            )
 
 
 # --------------------------------------------------------------------------- generic loader
@@ -401,9 +382,20 @@ def _convert(tp: Any, value: object, path: str) -> Any:
     return value  # an exotic hint (TypeVar, Callable, ...): let the dataclass check it
 
 
+#: Keys that are no longer settings, and where their value is set now.
+_MOVED = {
+    "robot.sensor_rate_hz": "the sensor rate is controller.rate_hz (stored once)",
+    "safety.sensor_period": "the sensor period is 1 / controller.rate_hz (stored once)",
+}
+
+
 def _build(cls: type[T], table: Mapping[str, object], prefix: str) -> T:
     fields = {f.name: f for f in _init_fields(cls)}
     for key in table:
+        if _join(prefix, str(key)) in _MOVED:
+            raise ConfigError(
+                _join(prefix, str(key)), f"not a setting: {_MOVED[_join(prefix, str(key))]}"
+            )
         if key not in fields:
             close = difflib.get_close_matches(str(key), fields, n=1, cutoff=0.6)
             hint = f"did you mean {close[0]}?" if close else f"known: {', '.join(fields)}"
@@ -453,52 +445,6 @@ def from_mapping(cls: type[T], table: Mapping[str, object], prefix: str = "") ->
     return _build(cls, table, prefix)
 
 
-def _nest(keys: Iterable[str]) -> dict[str, Any]:
-    """Dotted keys as a nested table of ``True`` leaves (which keys were given)."""
-    out: dict[str, Any] = {}
-    for key in keys:
-        node = out
-        *parents, leaf = key.split(".")
-        for part in parents:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                break
-            node = child
-        else:
-            node[leaf] = True
-    return out
-
-
-def _follow_rate(table: dict[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
-    """Let the robot's sensor rate and the safety period follow ``controller.rate_hz``.
-
-    The sensor rate is one quantity configured in three core dataclasses; when the user
-    sets ``controller.rate_hz`` (in ``given``) but not the other two, they are derived
-    from it, so that one key changes the rate. :class:`Config` checks the three agree.
-    """
-    controller = given.get("controller")
-    if not (isinstance(controller, Mapping) and "rate_hz" in controller):
-        return table
-    rate = table["controller"]["rate_hz"]
-    if isinstance(rate, bool) or not isinstance(rate, int | float) or not rate > 0:
-        return table  # the loader reports the bad value itself
-    try:
-        rate = float(rate)
-    except OverflowError:  # an integer beyond the float range: reported by the loader
-        return table
-    for section, key, value in (
-        ("robot", "sensor_rate_hz", rate),
-        ("safety", "sensor_period", 1.0 / rate),
-    ):
-        given_section = given.get(section)
-        if isinstance(given_section, Mapping) and key in given_section:
-            continue
-        target = table.setdefault(section, {})
-        if isinstance(target, dict):
-            target[key] = value
-    return table
-
-
 def load_config(path: str | os.PathLike[str] | None) -> Config:
     """Read and validate one TOML configuration file.
 
@@ -537,7 +483,7 @@ def load_config(path: str | os.PathLike[str] | None) -> Config:
     except ValueError as exc:  # tomllib lets int() errors through (over 4300 digits)
         raise ConfigError("", f"invalid TOML value: {exc}", source) from None
     try:
-        return from_mapping(Config, _follow_rate(table, table))
+        return from_mapping(Config, table)
     except ConfigError as exc:
         raise ConfigError(exc.field, exc.message, source) from exc
 
@@ -618,8 +564,7 @@ def apply_overrides(config: Config, /, **dotted: object) -> Config:
         changed = True
     if not changed:
         return config
-    given = _nest(k for k, v in dotted.items() if v is not None)
-    return from_mapping(Config, _follow_rate(table, given))
+    return from_mapping(Config, table)
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -832,60 +777,3 @@ def default_toml(config: Config | None = None) -> str:
     ]
     _emit(config, "", out)
     return "\n".join(out) + "\n"
-
-
-# --------------------------------------------------------------------------- real time
-
-
-def _mlockall() -> None:
-    import ctypes
-    import ctypes.util
-
-    MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h> on Linux (all architectures hilbridge targets)
-    libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
-    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
-        errno = ctypes.get_errno()
-        raise OSError(errno, os.strerror(errno))
-
-
-def apply_timing(timing: TimingParams, *, pid: int = 0) -> list[str]:
-    """Apply SCHED_FIFO, CPU affinity and mlockall from ``timing`` to this process.
-
-    Each step fails soft: a failure is a :class:`RuntimeWarning` naming the setting and the
-    systemd directive that grants it, and the process carries on with the default.
-
-    Returns
-    -------
-    list of str
-        What was applied, e.g. ``["sched_fifo=50", "cpu_affinity=[3]", "mlock"]``.
-    """
-    applied: list[str] = []
-
-    def fail(what: str, exc: BaseException, hint: str) -> None:
-        warnings.warn(f"timing.{what}: not applied ({exc}); {hint}", RuntimeWarning, stacklevel=3)
-
-    if timing.cpu_affinity:
-        try:
-            os.sched_setaffinity(pid, set(timing.cpu_affinity))
-            applied.append(f"cpu_affinity={list(timing.cpu_affinity)}")
-        except (OSError, AttributeError, OverflowError) as exc:  # Overflow: CPU beyond a C long
-            fail("cpu_affinity", exc, "check the CPU numbers exist (nproc) or use CPUAffinity=")
-    if timing.sched_fifo:
-        try:
-            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(timing.sched_fifo))
-            applied.append(f"sched_fifo={timing.sched_fifo}")
-        except (OSError, AttributeError) as exc:
-            fail(
-                "sched_fifo",
-                exc,
-                "needs CAP_SYS_NICE: use CPUSchedulingPolicy=fifo / LimitRTPRIO= in the unit",
-            )
-    if timing.mlock:
-        try:
-            if not sys.platform.startswith("linux"):
-                raise OSError("mlockall is Linux-only here")
-            _mlockall()
-            applied.append("mlock")
-        except OSError as exc:
-            fail("mlock", exc, "needs LimitMEMLOCK=infinity in the unit (or CAP_IPC_LOCK)")
-    return applied

@@ -246,7 +246,7 @@ def setup_from_sidecar(sidecar: dict[str, Any] | None) -> RerunSetup:
         raise RerunError(f"the sidecar's configuration does not load: {exc}") from exc
     lockstep: Any = run.get("lockstep")
     if lockstep is None:
-        mode = run.get("mode") or config.timing.mode
+        mode = run.get("mode") or config.timing.mode  # "auto" only in a config table
         lockstep = mode == "lockstep"
     return RerunSetup(
         config.controller,

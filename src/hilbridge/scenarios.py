@@ -304,7 +304,7 @@ class SuiteConfig:
 
     @property
     def period(self) -> float:
-        return self.robot.sensor_period
+        return 1.0 / self.controller.rate_hz
 
     def end_of(self, scn: Scenario) -> float:
         """Simulated end time (s) of a scenario's run."""
@@ -458,7 +458,7 @@ def _simulate(
         r_bus.shutdown()
         raise
     watch = CommandWatch(clock)
-    safety = cfg.safety if cfg.safety is not None else SafetyParams(sensor_period=period)
+    safety = cfg.safety if cfg.safety is not None else SafetyParams()
 
     def new_controller() -> Any:
         return ControllerNode(
@@ -481,6 +481,7 @@ def _simulate(
         lockstep=True,  # commands take effect from the start of the period they answer
         record=True,
         clock=clock,
+        rate_hz=cfg.controller.rate_hz,
     )
     t_ctrl: list[float] = []
     max_pending = 0

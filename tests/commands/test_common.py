@@ -41,3 +41,22 @@ def test_the_controller_command_opens_a_reopening_bus(
     argv = ["controller", "-i", "virtual", "-c", channel, "--duration", "0.05", "--realtime"]
     assert main(argv) == 0
     assert len(seen) == 1 and isinstance(seen[0], ReopeningBus)
+
+
+@pytest.mark.parametrize(
+    ("flag", "configured", "interface", "mode"),
+    [
+        (None, "auto", "virtual", "lockstep"),  # the default: by the bus
+        (None, "auto", "socketcan", "realtime"),
+        (None, "realtime", "virtual", "realtime"),  # the configuration's choice
+        (None, "lockstep", "socketcan", "lockstep"),
+        ("realtime", "lockstep", "virtual", "realtime"),  # the flag wins
+    ],
+)
+def test_timing_mode(flag: str | None, configured: str, interface: str, mode: str) -> None:
+    from hilbridge.config import TimingParams
+
+    config = Config(timing=TimingParams(mode=configured))  # type: ignore[arg-type]
+    args = argparse.Namespace(mode=flag)
+    assert common.timing_mode(args, config, {"interface": interface, "channel": "x"}) == mode
+    assert Config().timing.mode == "auto"

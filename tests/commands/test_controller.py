@@ -9,11 +9,18 @@ import socket
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from hilbridge.cli import main
+from hilbridge.commands import controller as ctlcmd
+from hilbridge.commands.controller import apply_timing
+from hilbridge.config import (
+    TimingParams,
+)
 
 
 def test_controller_process_imports_no_matplotlib() -> None:
@@ -65,3 +72,54 @@ def test_bus_open_error_names_the_bus_once(capsys: pytest.CaptureFixture[str]) -
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].count("cannot open") == 1, err
     assert "socketcan:no-such-can-if" in err[0]
+
+
+@pytest.fixture
+def child() -> Any:
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
+def test_apply_timing_affinity_on_a_child(child: subprocess.Popen[bytes]) -> None:
+    cpu = min(os.sched_getaffinity(0))
+    assert apply_timing(TimingParams(cpu_affinity=(cpu,)), pid=child.pid) == [
+        f"cpu_affinity=[{cpu}]"
+    ]
+    assert os.sched_getaffinity(child.pid) == {cpu}
+
+
+def test_apply_timing_fails_soft(child: subprocess.Popen[bytes]) -> None:
+    with pytest.warns(RuntimeWarning, match="timing.cpu_affinity: not applied"):
+        assert apply_timing(TimingParams(cpu_affinity=(4095,)), pid=child.pid) == []
+    # SCHED_FIFO on a child (never on the test process: the machine is shared)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        applied = apply_timing(TimingParams(sched_fifo=1), pid=child.pid)
+    if applied == ["sched_fifo=1"]:  # privileged (CAP_SYS_NICE): it really took effect
+        assert os.sched_getscheduler(child.pid) == os.SCHED_FIFO
+        assert not caught
+    else:
+        assert applied == []
+        assert any("CPUSchedulingPolicy" in str(w.message) for w in caught)
+
+
+def test_mlock_failure_is_a_warning(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse() -> None:
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(ctlcmd, "_mlockall", refuse)
+    with pytest.warns(RuntimeWarning, match="LimitMEMLOCK=infinity"):
+        assert apply_timing(TimingParams(mlock=True)) == []
+
+
+def test_no_timing_does_nothing() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert apply_timing(TimingParams()) == []
+
+
+def test_apply_timing_huge_cpu_number_fails_soft() -> None:
+    with pytest.warns(RuntimeWarning, match="timing.cpu_affinity: not applied"):
+        assert apply_timing(TimingParams(cpu_affinity=(2**70,)), pid=0) == []

@@ -138,5 +138,3 @@ def test_bad_drive_params_name_the_field(kwargs: dict, field: str) -> None:
 def test_bad_robot_params_name_the_field() -> None:
     with pytest.raises(ParameterError, match=r"^robot\.substeps"):
         RobotParams(substeps=0)
-    with pytest.raises(ParameterError, match=r"^robot\.sensor_rate_hz"):
-        RobotParams(sensor_rate_hz=0)

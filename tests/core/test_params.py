@@ -94,7 +94,6 @@ HUGE = 10**400  # an int beyond the float range: float() and math.isfinite raise
         (lambda: SimParams(x0=HUGE), "sim.x0"),
         (lambda: _drive(watchdog_periods=HUGE), "drive.watchdog_periods"),
         (lambda: _robot(x0=HUGE), "robot.x0"),
-        (lambda: _robot(sensor_rate_hz=HUGE), "robot.sensor_rate_hz"),
         (lambda: _robot(substeps=True), "robot.substeps"),
         (lambda: _safety(max_speed=HUGE), "safety.max_speed"),
         (lambda: _safety(stale_periods=HUGE), "safety.stale_periods"),

@@ -261,8 +261,6 @@ def test_counters() -> None:
 @pytest.mark.parametrize(
     ("field", "value"),
     [
-        ("sensor_period", 0.0),
-        ("sensor_period", math.inf),
         ("stale_periods", 0),
         ("stale_periods", 2.5),
         ("coast_periods", -1),
@@ -283,6 +281,14 @@ def test_params_validated(field: str, value: object) -> None:
     with pytest.raises(ParameterError) as err:
         SafetyParams(**{field: value})  # type: ignore[arg-type]
     assert str(err.value).startswith(f"safety.{field}:")
+
+
+@pytest.mark.parametrize("period", [0.0, math.inf, -0.01])
+def test_sensor_period_validated(period: float) -> None:
+    with pytest.raises(ParameterError, match=r"^safety\.sensor_period:"):
+        SafetyMonitor(SafetyParams(), period)
+    with pytest.raises(ParameterError, match=r"^safety\.sensor_period:"):
+        Plausibility(SafetyParams(), period)
 
 
 def test_plausibility_jump_and_reacquire() -> None:

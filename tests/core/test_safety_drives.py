@@ -15,7 +15,7 @@ P = 0.01
 
 
 def _tracking(**kw: object) -> SafetyMonitor:
-    m = SafetyMonitor(SafetyParams(sensor_period=P, **kw))  # type: ignore[arg-type]
+    m = SafetyMonitor(SafetyParams(**kw), P)  # type: ignore[arg-type]
     m.require_drives()
     m.on_drives(0.0, True)
     m.on_position(0.0, True)
@@ -24,7 +24,7 @@ def _tracking(**kw: object) -> SafetyMonitor:
 
 
 def test_init_waits_for_the_drives() -> None:
-    m = SafetyMonitor(SafetyParams(sensor_period=P))
+    m = SafetyMonitor(SafetyParams(), P)
     m.require_drives()
     for k in range(5):
         assert m.on_position(k * P, True) is S.INIT  # valid positions, drives not ready
@@ -36,7 +36,7 @@ def test_init_waits_for_the_drives() -> None:
 
 
 def test_without_drives_nothing_changes() -> None:
-    m = SafetyMonitor(SafetyParams(sensor_period=P))
+    m = SafetyMonitor(SafetyParams(), P)
     assert m.on_position(0.0, True) is S.TRACKING  # as before: no drive backend, no gate
 
 

@@ -222,7 +222,8 @@ def test_listener_sees_tx_and_rx(make_bus: Callable[[], can.BusABC]) -> None:
 
 def test_safety_params_period_default_follows_rate(make_bus: Callable[[], can.BusABC]) -> None:
     node = ControllerNode(make_bus(), ControllerParams(rate_hz=50.0))
-    assert node.safety_params == SafetyParams(sensor_period=0.02)
+    assert node.safety_params == SafetyParams()
+    assert node.safety.sensor_period == 0.02 and node.plausibility.sensor_period == 0.02
 
 
 class _DyingBus(can.BusABC):

@@ -15,8 +15,9 @@ import pytest
 from hilbridge.core.safety import ControllerState
 from hilbridge.core.trajectory import make_trajectory
 from hilbridge.drives.config import DrivesConfig
-from hilbridge.nodes.controller import ControllerNode, _Notifier
+from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
+from hilbridge.sdnotify import SystemdNotifier
 
 P = 0.01
 
@@ -29,10 +30,10 @@ class Pair:
 
         self.controller = ControllerNode(
             make_bus(),
-            safety=SafetyParams(sensor_period=P, **safety),
+            safety=SafetyParams(**safety),
             lockstep=True,
             lockstep_timeout=60.0,  # the machine's speed must not matter (lockstep)
-            notifier=_Notifier(),
+            notifier=SystemdNotifier(None),
             brake_on_exit=False,  # a stop of its thread is a crash: no last frames
             drives=drives,
         )

@@ -49,14 +49,3 @@ def test_lockstep_is_deterministic(channel: str) -> None:
     b = run_in_process(cfg)
     assert [s.x for s in a.robot.samples] == [s.x for s in b.robot.samples]
     assert [k.out.v for k in a.controller.ticks] == [k.out.v for k in b.controller.ticks]
-
-
-def test_controller_params_rate_must_match_sensor(channel: str) -> None:
-    with pytest.raises(ValueError, match="rate_hz"):
-        run_in_process(
-            RunConfig(
-                controller=ControllerParams(rate_hz=50.0),
-                duration=0.1,
-                bus={"interface": "virtual", "channel": channel},
-            )
-        )

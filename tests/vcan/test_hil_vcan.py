@@ -38,14 +38,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DBC = ROOT / "dbc" / "hilbridge.dbc"
 BUS = ["-i", "socketcan", "-c", "vcan0"]
 RATE_HZ = 20.0  # real-time runs: a rate the emulated machine keeps up with
-RT_SETS = [
-    "--set",
-    f"robot.sensor_rate_hz={RATE_HZ}",
-    "--set",
-    f"controller.rate_hz={RATE_HZ}",
-    "--set",
-    f"safety.sensor_period={1.0 / RATE_HZ}",
-]
+RT_SETS = ["--set", f"controller.rate_hz={RATE_HZ}"]
 NODE_TIMEOUT = 300.0  # s: longest a node process may take (emulated, loaded machine)
 PRELOAD = [
     "hilbridge.cli",

@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     import subprocess
 
     from hilbridge.bench import format_report, measure_breakdown, run_bench
-    from hilbridge.config import apply_timing, load_config
+    from hilbridge.commands.controller import apply_timing
+    from hilbridge.config import load_config
 
     if args.samples < 1 or args.warmup < 0 or args.startup_runs < 0:
         raise CommandError("--samples must be >= 1, --warmup and --startup-runs >= 0")

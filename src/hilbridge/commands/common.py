@@ -4,10 +4,10 @@
 (:func:`add_common_arguments`) and open codec, run log and bus the same way
 (:func:`node_io`). Nothing heavy is imported at module level.
 
-Timing mode: ``--lockstep`` / ``--realtime``; without either, ``timing.mode`` from
-``--config`` / ``--set`` if given there, else lockstep on python-can's in-process
-``virtual`` bus (nothing outside the process can watch it, and 30 s take a few seconds)
-and real time on any other bus (SocketCAN vcan0 / can0, where ``candump`` is watching).
+Timing mode: ``--lockstep`` / ``--realtime``, else ``timing.mode`` of the configuration,
+whose default ``auto`` is lockstep on python-can's in-process ``virtual`` bus (nothing
+outside the process can watch it, and 30 s take a few seconds) and real time on any other
+bus (SocketCAN vcan0 / can0, where ``candump`` is watching).
 """
 
 from __future__ import annotations
@@ -179,29 +179,13 @@ def bus_kwargs(args: argparse.Namespace, config: Config) -> dict[str, Any]:
 
 
 def timing_mode(args: argparse.Namespace, config: Config, bus: dict[str, Any]) -> str:
-    """``lockstep`` or ``realtime`` (see the module docstring for the rule)."""
+    """``lockstep`` or ``realtime``: the flag, else ``timing.mode``; ``auto`` by the bus."""
     from hilbridge.transport import is_in_process
 
-    if getattr(args, "mode", None):
-        return str(args.mode)
-    if _mode_configured(args):
-        return config.timing.mode
-    return "lockstep" if is_in_process(bus) else "realtime"
-
-
-def _mode_configured(args: argparse.Namespace) -> bool:
-    if any(s.replace(" ", "").startswith("timing.mode=") for s in args.config_set or ()):
-        return True
-    if args.config:
-        import tomllib
-
-        try:
-            table = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError):
-            return False  # already validated by load_config
-        timing = table.get("timing")
-        return isinstance(timing, dict) and "mode" in timing
-    return False
+    mode = getattr(args, "mode", None) or config.timing.mode
+    if mode == "auto":
+        return "lockstep" if is_in_process(bus) else "realtime"
+    return str(mode)
 
 
 def install_stop_handlers(stop: threading.Event) -> threading.Event:

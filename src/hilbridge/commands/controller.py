@@ -9,15 +9,23 @@ Reads position frames, runs the observer and controller, sends the four wheel co
 its status and heartbeat. Exits cleanly on SIGINT / SIGTERM and after ``--duration``
 (sensor time in lockstep, wall time in real time), sending zero-speed brake commands, and
 prints a JSON summary with ``--json``. Imports nothing it does not need (no matplotlib).
+
+It owns the controller's process, so the operating-system real-time setup is here:
+:func:`apply_timing` (SCHED_FIFO, CPU affinity, mlockall from ``[timing]``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 import time
-from typing import Any
+import warnings
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from hilbridge.config import TimingParams
 
 from hilbridge.commands.common import (
     add_common_arguments,
@@ -56,8 +64,6 @@ def add_subparser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the controller node; returns the exit status."""
     t_start = time.perf_counter()
-    from hilbridge.config import apply_timing
-
     config = load_run_config(args)
 
     from hilbridge.nodes.controller import ControllerNode
@@ -111,3 +117,60 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return status
+
+
+# --------------------------------------------------------------------------- real time
+
+
+def _mlockall() -> None:
+    import ctypes
+    import ctypes.util
+
+    MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h> on Linux (all architectures hilbridge targets)
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        errno = ctypes.get_errno()
+        raise OSError(errno, os.strerror(errno))
+
+
+def apply_timing(timing: TimingParams, *, pid: int = 0) -> list[str]:
+    """Apply SCHED_FIFO, CPU affinity and mlockall from ``timing`` to this process.
+
+    Each step fails soft: a failure is a :class:`RuntimeWarning` naming the setting and the
+    systemd directive that grants it, and the process carries on with the default.
+
+    Returns
+    -------
+    list of str
+        What was applied, e.g. ``["sched_fifo=50", "cpu_affinity=[3]", "mlock"]``.
+    """
+    applied: list[str] = []
+
+    def fail(what: str, exc: BaseException, hint: str) -> None:
+        warnings.warn(f"timing.{what}: not applied ({exc}); {hint}", RuntimeWarning, stacklevel=3)
+
+    if timing.cpu_affinity:
+        try:
+            os.sched_setaffinity(pid, set(timing.cpu_affinity))
+            applied.append(f"cpu_affinity={list(timing.cpu_affinity)}")
+        except (OSError, AttributeError, OverflowError) as exc:  # Overflow: CPU beyond a C long
+            fail("cpu_affinity", exc, "check the CPU numbers exist (nproc) or use CPUAffinity=")
+    if timing.sched_fifo:
+        try:
+            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(timing.sched_fifo))
+            applied.append(f"sched_fifo={timing.sched_fifo}")
+        except (OSError, AttributeError) as exc:
+            fail(
+                "sched_fifo",
+                exc,
+                "needs CAP_SYS_NICE: use CPUSchedulingPolicy=fifo / LimitRTPRIO= in the unit",
+            )
+    if timing.mlock:
+        try:
+            if not sys.platform.startswith("linux"):
+                raise OSError("mlockall is Linux-only here")
+            _mlockall()
+            applied.append("mlock")
+        except OSError as exc:
+            fail("mlock", exc, "needs LimitMEMLOCK=infinity in the unit (or CAP_IPC_LOCK)")
+    return applied

@@ -6,10 +6,8 @@ Examples::
     hilbridge demo --lockstep --noise fast --json   # deterministic, as fast as possible
     hilbridge demo --realtime --duration 10         # wall-clock timing (e.g. on vcan0)
 
-Timing mode: ``--lockstep`` / ``--realtime``; without either, ``timing.mode`` from
-``--config`` / ``--set`` if given there, else lockstep on python-can's in-process
-``virtual`` bus (nothing outside the process can watch it, and 30 s take a few seconds)
-and real time on any other bus (SocketCAN vcan0 / can0, where ``candump`` is watching).
+Timing mode: ``--lockstep`` / ``--realtime``, else ``timing.mode`` of the configuration
+(default ``auto``: lockstep on the in-process virtual bus, real time on any other bus).
 """
 
 from __future__ import annotations
@@ -143,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     if sys.stderr.isatty() and not args.json:
         from tqdm import tqdm
 
-        n = math.floor(duration * config.robot.sensor_rate_hz + 1e-9) + 1
+        n = math.floor(duration * config.controller.rate_hz + 1e-9) + 1
         bar = tqdm(total=n, unit="period", file=sys.stderr, leave=False, desc="demo")
 
         def on_period(robot: Any) -> None:

@@ -89,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
             wait_for_controller=wait,
             drives=config.drives,
             model_error=config.model_error,
+            rate_hz=config.controller.rate_hz,
         )
         summary = node.run(stop, duration=args.duration)
     status = io.status

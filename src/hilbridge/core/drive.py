@@ -253,7 +253,10 @@ class DriveUnitModel:
 
 @dataclass(frozen=True)
 class RobotParams:
-    """The virtual robot: initial pose, integration step, sensor rate.
+    """The virtual robot: initial pose and integration step.
+
+    Its sensor's rate is the controller's, ``controller.rate_hz`` (the controller runs on
+    every position frame), given to the robot node with it.
 
     Attributes
     ----------
@@ -263,28 +266,14 @@ class RobotParams:
         Initial heading (rad); the same default as ``SimParams.beta0``.
     substeps : int
         Plant / drive integration steps per sensor period (RK4 plant).
-    sensor_rate_hz : float
-        Position frames per second (Hz). (Status and heartbeat periods come from the DBC:
-        ``HilTickDivider`` / ``GenMsgCycleTime``.)
     """
 
     x0: float = 3.0
     y0: float = 1.0
     beta0: float = math.pi / 4
     substeps: int = 10
-    sensor_rate_hz: float = 100.0
 
     def __post_init__(self) -> None:
         for name in ("x0", "y0", "beta0"):
             _finite("robot", name, getattr(self, name))
         _int_in("robot", "substeps", self.substeps, 1, 10_000)
-        _check("sensor_rate_hz", self.sensor_rate_hz, prefix="robot")
-        if self.sensor_rate_hz > 10_000:
-            raise ParameterError(
-                "robot.sensor_rate_hz", f"must be <= 10000, got {self.sensor_rate_hz}"
-            )
-
-    @property
-    def sensor_period(self) -> float:
-        """Sensor period (s)."""
-        return 1.0 / self.sensor_rate_hz

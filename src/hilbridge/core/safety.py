@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 from typing import NamedTuple
 
-from hilbridge.core.params import ParameterError, check_positive
+from hilbridge.core.params import ControllerParams, ParameterError, check_positive
 
 __all__ = [
     "NON_SEVERE_TRANSPORT_FAULTS",
@@ -109,10 +109,11 @@ def _check_positive_float(name: str, value: object, allow_zero: bool = False) ->
 class SafetyParams:
     """Safety thresholds.
 
+    The sensor period is not one of them: it is ``1 / controller.rate_hz``, given to
+    :class:`SafetyMonitor` and :class:`Plausibility` by the node.
+
     Parameters
     ----------
-    sensor_period : float
-        Nominal period of the position frames (s).
     stale_periods : int
         No valid position for more than this many periods -> SAFE_STOP.
     coast_periods : int
@@ -147,7 +148,6 @@ class SafetyParams:
         Least time (s) from a drive fault, and from the last recovery, to the next recovery.
     """
 
-    sensor_period: float = 0.01
     stale_periods: int = 3
     coast_periods: int = 2
     recover_frames: int = 5
@@ -163,7 +163,6 @@ class SafetyParams:
     drive_recovery_interval: float = 5.0
 
     def __post_init__(self) -> None:
-        _check_positive_float("sensor_period", self.sensor_period)
         _check_positive_int("stale_periods", self.stale_periods, 1)
         _check_positive_int("coast_periods", self.coast_periods, 0)
         if self.coast_periods > self.stale_periods:
@@ -202,6 +201,13 @@ class Transition(NamedTuple):
     reason: str
 
 
+def _sensor_period(period: float | None) -> float:
+    """The position frames' period (s): given, else that of the default controller rate."""
+    if period is None:
+        return 1.0 / ControllerParams().rate_hz
+    return check_positive("safety.sensor_period", period)
+
+
 class SafetyMonitor:
     """The controller's safety state machine (see the module docstring for the table).
 
@@ -209,6 +215,8 @@ class SafetyMonitor:
     ----------
     params : SafetyParams
         Thresholds.
+    sensor_period : float, optional
+        Nominal period of the position frames (s); default ``1 / ControllerParams().rate_hz``.
 
     Attributes
     ----------
@@ -224,8 +232,11 @@ class SafetyMonitor:
         Implausible positions by reason.
     """
 
-    def __init__(self, params: SafetyParams | None = None) -> None:
+    def __init__(
+        self, params: SafetyParams | None = None, sensor_period: float | None = None
+    ) -> None:
         self.params = params if params is not None else SafetyParams()
+        self.sensor_period = _sensor_period(sensor_period)
         self.state = ControllerState.INIT
         self.transitions: list[Transition] = []
         self.transitions_dropped = 0
@@ -281,7 +292,7 @@ class SafetyMonitor:
         p = self.params
         on_time = (
             self._last_valid is not None
-            and now - self._last_valid <= (1.0 + p.jitter_tolerance) * p.sensor_period
+            and now - self._last_valid <= (1.0 + p.jitter_tolerance) * self.sensor_period
         )
         self._streak = self._streak + 1 if on_time else 1
         self._last_valid = now
@@ -391,7 +402,7 @@ class SafetyMonitor:
         p = self.params
         if reason in NON_SEVERE_TRANSPORT_FAULTS:
             self._recent_faults.append(now)
-            window = p.stale_periods * p.sensor_period
+            window = p.stale_periods * self.sensor_period
             burst = (
                 len(self._recent_faults) == p.fault_burst and now - self._recent_faults[0] <= window
             )
@@ -421,9 +432,9 @@ class SafetyMonitor:
             return
         age = max(0.0, now - self._last_valid)  # a clock stepping back never reads as stale
         # a frame counts as missing once it is jitter_tolerance of a period late
-        self._missed = max(0, math.floor(age / p.sensor_period - p.jitter_tolerance))
+        self._missed = max(0, math.floor(age / self.sensor_period - p.jitter_tolerance))
         # relative epsilon: a frame exactly N periods late is not yet stale, whatever the rounding
-        stale = age > p.stale_periods * p.sensor_period * (1.0 + 1e-9)
+        stale = age > p.stale_periods * self.sensor_period * (1.0 + 1e-9)
         if self.state in (ControllerState.TRACKING, ControllerState.DEGRADED) and stale:
             self._go(now, ControllerState.SAFE_STOP, f"sensor stale: {age * 1e3:.1f} ms")
         elif self.state is ControllerState.TRACKING and self._missed >= 1:
@@ -450,12 +461,16 @@ class Plausibility:
     Parameters
     ----------
     params : SafetyParams
-        Uses ``sensor_period``, ``max_speed``, ``jump_margin``, ``frozen_frames``,
-        ``moving_speed``.
+        Uses ``max_speed``, ``jump_margin``, ``frozen_frames``, ``moving_speed``.
+    sensor_period : float, optional
+        As in :class:`SafetyMonitor`.
     """
 
-    def __init__(self, params: SafetyParams | None = None) -> None:
+    def __init__(
+        self, params: SafetyParams | None = None, sensor_period: float | None = None
+    ) -> None:
         self.params = params if params is not None else SafetyParams()
+        self.sensor_period = _sensor_period(sensor_period)
         self._last: tuple[float, float] | None = None
         self._same = 0  # consecutive bit-identical positions while commanded to move
         self._latched = False  # "frozen" reported: until the position changes
@@ -492,7 +507,7 @@ class Plausibility:
             self._latched = False
             self._same = 0
         step = math.hypot(x - last[0], y - last[1])
-        reach = p.max_speed * (1 + max(0, lost)) * p.sensor_period + p.jump_margin
+        reach = p.max_speed * (1 + max(0, lost)) * self.sensor_period + p.jump_margin
         if step > reach:
             self._same = 0
             return "jump"

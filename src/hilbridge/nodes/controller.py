@@ -90,7 +90,7 @@ class ControllerNode:
     params : ControllerParams
         Core parameters; ``params.rate_hz`` is the sensor rate of the time base.
     safety : SafetyParams, optional
-        Safety thresholds; default: ``sensor_period = 1 / params.rate_hz``.
+        Safety thresholds (their sensor period is ``1 / params.rate_hz``).
     codec : Codec, optional
         This node's codec (default: a new one on the default DBC).
     listeners : iterable of callables
@@ -141,9 +141,7 @@ class ControllerNode:
     ) -> None:
         self.params = params if params is not None else ControllerParams()
         self.period = 1.0 / self.params.rate_hz
-        self.safety_params = (
-            safety if safety is not None else SafetyParams(sensor_period=self.period)
-        )
+        self.safety_params = safety if safety is not None else SafetyParams()
         self.codec = codec if codec is not None else Codec()
         self.endpoint = Endpoint(
             bus, self.codec, listeners, name="controller", on_fault=self._on_transport_fault
@@ -156,11 +154,11 @@ class ControllerNode:
             self._drive_ids = self.drives.receive_ids()
         self.endpoint.apply_receive_filters("controller", rx_filters, self._drive_ids)
         self.core = ControllerCore(self.params)
-        self.safety = SafetyMonitor(self.safety_params)
+        self.safety = SafetyMonitor(self.safety_params, self.period)
         if self.drives is not None:
             self.safety.require_drives()
         self.drive_frames = 0
-        self.plausibility = Plausibility(self.safety_params)
+        self.plausibility = Plausibility(self.safety_params, self.period)
         self.lockstep = lockstep
         self.lockstep_timeout = lockstep_timeout
         self.stats = LatencyStats(budget if budget is not None else 0.5 * self.period, log=log)

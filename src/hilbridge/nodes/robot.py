@@ -4,7 +4,7 @@ Event loop around the pure models (no numerics here): :class:`hilbridge.core.pla
 for the drive units, the body and the model error (the same plant as the offline
 simulator's), :class:`hilbridge.core.noise.MeasurementNoise` for the sensor. Simulated time
 ``t = k * period`` advances one sensor period per cycle (the true period: with a
-``model_error.sensor_rate_error`` it differs from the nominal ``1 / sensor_rate_hz`` that
+``model_error.sensor_rate_error`` it differs from the nominal ``1 / controller.rate_hz`` that
 the controller counts):
 
 1. integrate ``[t_{k-1}, t_k]`` in ``substeps`` fine steps; each received command is applied
@@ -45,7 +45,7 @@ from hilbridge.codec import (
 from hilbridge.core.drive import DriveParams, RobotParams
 from hilbridge.core.model_error import ModelError
 from hilbridge.core.noise import MeasurementNoise
-from hilbridge.core.params import Geometry, NoiseParams, ParameterError
+from hilbridge.core.params import ControllerParams, Geometry, NoiseParams, ParameterError
 from hilbridge.core.plant import UnicycleState, WheeledPlant
 from hilbridge.core.trajectory import Trajectory
 from hilbridge.drives.base import DriveTwin, twin_class
@@ -123,6 +123,9 @@ class RobotNode:
         Emulated real drives (``"cia402"``, ``"odrive"``): the drive units speak that
         protocol (:class:`hilbridge.drives.base.DriveTwin` over the same drive models)
         instead of our ``WheelCmd`` / ``DriveStatus`` frames. None or ``"dbc"``: ours.
+    rate_hz : float, optional
+        Position frames per second: the controller's ``rate_hz`` (default: its default).
+        Status and heartbeat periods come from the DBC.
     """
 
     def __init__(
@@ -145,6 +148,7 @@ class RobotNode:
         rx_filters: bool | None = None,
         drives: DrivesConfig | None = None,
         model_error: ModelError | None = None,
+        rate_hz: float | None = None,
     ) -> None:
         self.robot = robot if robot is not None else RobotParams()
         self.drive_params = drive if drive is not None else DriveParams()
@@ -154,7 +158,7 @@ class RobotNode:
         self.endpoint = Endpoint(bus, self.codec, listeners, name="robot")
         self.model_error = model_error if model_error is not None else ModelError()
         #: the period the controller counts per frame (s); ``period`` is the true one
-        self.nominal_period = self.robot.sensor_period
+        self.nominal_period = 1.0 / (rate_hz if rate_hz is not None else ControllerParams().rate_hz)
         self.period = self.model_error.sensor_period(self.nominal_period)
         self.plant = WheeledPlant(
             self.drive_params,

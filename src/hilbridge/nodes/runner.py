@@ -178,14 +178,8 @@ def run_in_process(
     """
     bus_kwargs = resolve_bus_kwargs(cfg.bus)
     stop = stop if stop is not None else threading.Event()
-    period = cfg.robot.sensor_period
-    if abs(cfg.controller.rate_hz - cfg.robot.sensor_rate_hz) > 1e-9:
-        raise ParameterError(
-            "controller.rate_hz",
-            f"({cfg.controller.rate_hz}) must equal the sensor rate "
-            f"({cfg.robot.sensor_rate_hz}): the controller runs on every position frame",
-        )
-    safety = cfg.safety if cfg.safety is not None else SafetyParams(sensor_period=period)
+    period = 1.0 / cfg.controller.rate_hz  # the sensor's too: one tick per position frame
+    safety = cfg.safety if cfg.safety is not None else SafetyParams()
     with_drives = cfg.drives is not None and cfg.drives.protocol != "dbc"
     counter = _BitCounter()
     buses: list[can.BusABC] = []
@@ -221,6 +215,7 @@ def run_in_process(
             drives=cfg.drives,
             wait_for_controller=DRIVES_START_TIMEOUT if with_drives else 0.0,
             model_error=cfg.model_error,
+            rate_hz=cfg.controller.rate_hz,
             **_waits(cfg),
         )
         errors: list[BaseException] = []
