@@ -69,7 +69,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class BenchTargets:
-    """What the deployment must show on the reference machine (issue 8).
+    """What the deployment must show on the reference machine.
 
     Attributes
     ----------

@@ -30,7 +30,7 @@ def test_endpoint_does_not_log_frames_dropped_on_send(
     ep = Endpoint(faulty, codec, [logged.append])
     for unit in DriveUnit:
         assert ep.send(WheelCommandFrame(unit, 1.0, 0.0)) is not None
-    ep.send_wheel(DriveUnit.FL, 1.0, 0.0)
+    ep.send(WheelCommandFrame(DriveUnit.FL, 1.0, 0.0))
     received = []
     while (m := b.recv(0.0)) is not None:
         received.append(m.arbitration_id)

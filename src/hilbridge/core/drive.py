@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hilbridge.core.params import ParameterError, _finite, _int_in, check_positive
+from hilbridge.core.params import ParameterError, check_finite, check_int, check_positive
 
 __all__ = ["DriveParams", "DriveState", "DriveUnitModel", "RobotParams"]
 
@@ -275,5 +275,5 @@ class RobotParams:
 
     def __post_init__(self) -> None:
         for name in ("x0", "y0", "beta0"):
-            _finite("robot", name, getattr(self, name))
-        _int_in("robot", "substeps", self.substeps, 1, 10_000)
+            check_finite(f"robot.{name}", getattr(self, name))
+        check_int("robot.substeps", self.substeps, 1, 10_000)

@@ -50,25 +50,54 @@ class ParameterError(HilbridgeError, ValueError):
         super().__init__(f"{field}: {message}")
 
 
-def _finite(prefix: str, name: str, value: object) -> float:
-    """Return ``value`` as a float or raise if it is not a finite real number."""
+# --------------------------------------------------------------------------- validators
+# The one family of checks every parameter dataclass of hilbridge validates itself with:
+# each takes the dotted field name and raises ParameterError("FIELD: what, got VALUE").
+# A bool is not a number, and an int beyond the float range is not finite.
+
+
+def check_finite(field: str, value: object) -> float:
+    """Return ``value`` as a float if it is a finite real number.
+
+    Raises
+    ------
+    ParameterError
+        ``"FIELD: must be a number, got VALUE"`` or ``"FIELD: must be finite, got VALUE"``.
+    """
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{prefix}.{name}", f"must be a number, got {value!r}")
+        raise ParameterError(field, f"must be a number, got {value!r}")
     try:
         v = float(value)
     except OverflowError:  # an int beyond the float range
         v = math.inf
     if not math.isfinite(v):
-        raise ParameterError(f"{prefix}.{name}", f"must be finite, got {value!r}")
+        raise ParameterError(field, f"must be finite, got {value!r}")
     return v
+
+
+def check_int(field: str, value: object, lo: int, hi: int) -> int:
+    """Return ``value`` if it is an integer (not a bool) in ``[lo, hi]``.
+
+    Raises
+    ------
+    ParameterError
+        ``"FIELD: must be an integer in [LO, HI], got VALUE"`` or ``"... must be <= HI ..."``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ParameterError(field, f"must be an integer in [{lo}, {hi}], got {value!r}")
+    if value > hi:
+        raise ParameterError(field, f"must be <= {hi}, got {value!r}")
+    return value
+
+
+def check_choice(field: str, value: object, choices: tuple[str, ...]) -> None:
+    """Refuse ``value`` unless it is one of ``choices`` (``"FIELD: must be one of ..."``)."""
+    if value not in choices:
+        raise ParameterError(field, f"must be one of {choices}, got {value!r}")
 
 
 def check_positive(field: str, value: object, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float if it is a finite number > 0 (>= 0 with ``allow_zero``).
-
-    The one check behind the drive, robot, safety and backoff parameters. A bool is not a
-    number here, and an int beyond the float range is not finite (``math.isfinite`` would
-    raise OverflowError on it).
 
     Raises
     ------
@@ -87,26 +116,29 @@ def check_positive(field: str, value: object, *, allow_zero: bool = False) -> fl
     return v
 
 
+# shorthands of this module: (table, name) instead of the dotted field
+
+
+def _finite(prefix: str, name: str, value: object) -> float:
+    return check_finite(f"{prefix}.{name}", value)
+
+
 def _positive(prefix: str, name: str, value: object) -> None:
-    if _finite(prefix, name, value) <= 0.0:
+    if check_finite(f"{prefix}.{name}", value) <= 0.0:
         raise ParameterError(f"{prefix}.{name}", f"must be > 0, got {value!r}")
 
 
 def _nonneg(prefix: str, name: str, value: object) -> None:
-    if _finite(prefix, name, value) < 0.0:
+    if check_finite(f"{prefix}.{name}", value) < 0.0:
         raise ParameterError(f"{prefix}.{name}", f"must be >= 0, got {value!r}")
 
 
 def _choice(prefix: str, name: str, value: object, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ParameterError(f"{prefix}.{name}", f"must be one of {choices}, got {value!r}")
+    check_choice(f"{prefix}.{name}", value, choices)
 
 
 def _int_in(prefix: str, name: str, value: object, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ParameterError(
-            f"{prefix}.{name}", f"must be an integer in [{lo}, {hi}], got {value!r}"
-        )
+    check_int(f"{prefix}.{name}", value, lo, hi)
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 from typing import NamedTuple
 
-from hilbridge.core.params import ControllerParams, ParameterError, check_positive
+from hilbridge.core.params import ControllerParams, ParameterError, check_int, check_positive
 
 __all__ = [
     "NON_SEVERE_TRANSPORT_FAULTS",
@@ -95,10 +95,7 @@ _INT_MAX = 1_000_000_000
 
 
 def _check_positive_int(name: str, value: object, minimum: int) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ParameterError(f"safety.{name}", f"must be an integer >= {minimum}, got {value!r}")
-    if value > _INT_MAX:
-        raise ParameterError(f"safety.{name}", f"must be <= {_INT_MAX}, got {value!r}")
+    check_int(f"safety.{name}", value, minimum, _INT_MAX)
 
 
 def _check_positive_float(name: str, value: object, allow_zero: bool = False) -> None:

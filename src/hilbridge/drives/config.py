@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from hilbridge.core.params import ParameterError, check_positive
+from hilbridge.core.params import ParameterError, check_int, check_positive
 from hilbridge.drives.cia402_states import StartupParams
 from hilbridge.drives.units import AxisScaling
 
@@ -22,12 +22,6 @@ __all__ = ["AxisConfig", "DrivesConfig", "PROTOCOLS", "UNITS", "WheelConfig"]
 #: Wheel units in DBC order (FL, FR, RL, RR).
 UNITS = ("FL", "FR", "RL", "RR")
 PROTOCOLS = ("dbc", "cia402", "odrive")
-
-
-def _int(fieldname: str, value: object, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ParameterError(fieldname, f"must be an integer in [{lo}, {hi}], got {value!r}")
-    return value
 
 
 def _traction() -> AxisConfig:
@@ -138,14 +132,14 @@ class DrivesConfig:
             raise ParameterError(
                 "drives.protocol", f"must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}"
             )
-        _int("drives.master_node_id", self.master_node_id, 1, 127)
+        check_int("drives.master_node_id", self.master_node_id, 1, 127)
         for name in (
             "master_heartbeat_ms",
             "drive_heartbeat_ms",
             "consumer_ms",
             "heartbeat_loss_ms",
         ):
-            _int(f"drives.{name}", getattr(self, name), 1, 65535)
+            check_int(f"drives.{name}", getattr(self, name), 1, 65535)
         if self.consumer_ms <= self.master_heartbeat_ms:
             raise ParameterError(
                 "drives.consumer_ms",
@@ -162,10 +156,10 @@ class DrivesConfig:
             check_positive(f"drives.{name}", getattr(self, name))
         if not isinstance(self.cyclic, bool):
             raise ParameterError("drives.cyclic", f"must be a bool, got {self.cyclic!r}")
-        _int("drives.homing_method", self.homing_method, -128, 127)
-        _int("drives.sdo_retries", self.sdo_retries, 0, 100)
-        _int("drives.vendor_id", self.vendor_id, 0, 2**32 - 1)
-        _int("drives.product_code", self.product_code, 0, 2**32 - 1)
+        check_int("drives.homing_method", self.homing_method, -128, 127)
+        check_int("drives.sdo_retries", self.sdo_retries, 0, 100)
+        check_int("drives.vendor_id", self.vendor_id, 0, 2**32 - 1)
+        check_int("drives.product_code", self.product_code, 0, 2**32 - 1)
         object.__setattr__(self, "_axes", self._resolve())
 
     def _resolve(self) -> list[tuple[str, str, AxisConfig]]:
@@ -182,7 +176,7 @@ class DrivesConfig:
                 a: AxisConfig = getattr(wheel, kind)
                 where = f"drives.{unit}.{kind}"
                 node = a.node_id if a.node_id else base + 2 * i + j
-                _int(f"{where}.node_id", node, lo, hi)
+                check_int(f"{where}.node_id", node, lo, hi)
                 if node in seen and self.protocol != "dbc":
                     raise ParameterError(f"{where}.node_id", f"node {node} is also {seen[node]}")
                 seen[node] = where

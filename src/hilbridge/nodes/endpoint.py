@@ -194,20 +194,6 @@ class Endpoint:
             self.saturated.update(encoded.saturated)
         return encoded if self.send_message(encoded.message) else None
 
-    def send_wheel(
-        self, unit: int, speed: float, angle: float, enable: bool = True, brake: bool = False
-    ) -> bool:
-        """Encode and send one wheel command (the controller's hot path).
-
-        Same as ``send(WheelCommandFrame(unit, speed, angle, enable, brake))`` without
-        building the frame (:meth:`hilbridge.codec.Codec.encode_wheel`); returns False if
-        the send failed.
-        """
-        msg, saturated = self.codec.encode_wheel(unit, speed, angle, enable, brake)
-        if saturated:
-            self.saturated.update(saturated)
-        return self.send_message(msg)
-
     def send_wheels(self, wheels: Iterable[Setpoint], brake: bool = False) -> int:
         """Send one enabled command per drive unit, FL FR RL RR (the controller's tick).
 

@@ -48,7 +48,8 @@ class RunConfig:
     Attributes
     ----------
     controller, safety, drive, robot, noise
-        Parameters of the two nodes (``safety`` default: sensor period of the robot).
+        Parameters of the two nodes (``safety`` default: ``SafetyParams()``; the sensor rate
+        is ``controller.rate_hz``).
     model_error : ModelError
         The virtual robot's plant model error (default: none).
     duration : float
