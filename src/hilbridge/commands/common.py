@@ -282,6 +282,15 @@ def print_json(obj: Any, *, indent: int | None = None) -> None:
     print(json.dumps(jsonable(obj), indent=indent))
 
 
+def print_summary(args: argparse.Namespace, summary: dict[str, Any], text: str) -> None:
+    """A node command's summary: one JSON object on stdout with ``--json``, else ``text``
+    on stderr."""
+    if args.json:
+        print_json(summary)
+    else:
+        print(text, file=sys.stderr)
+
+
 def warn(command: str, message: str) -> None:
     """A one-line warning on stderr: ``hilbridge COMMAND: warning: MESSAGE``."""
     print(f"hilbridge {command}: warning: {message}", file=sys.stderr)

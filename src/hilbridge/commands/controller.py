@@ -27,17 +27,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from hilbridge.config import TimingParams
 
-from hilbridge.commands.common import (
-    add_common_arguments,
-    bus_kwargs,
-    check_options,
-    install_stop_handlers,
-    load_run_config,
-    node_io,
-    print_json,
-    timing_mode,
-    warn,
-)
+from hilbridge.commands import common
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -49,7 +39,7 @@ def add_subparser(subparsers: Any) -> None:
         "position frame), safety watchdog on the position stream, status and heartbeat "
         "frames, systemd notify/watchdog when started by systemd.",
     )
-    add_common_arguments(p, node="controller")
+    common.add_common_arguments(p, node="controller")
     p.add_argument(
         "--lockstep-timeout",
         type=float,
@@ -64,24 +54,24 @@ def add_subparser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the controller node; returns the exit status."""
     t_start = time.perf_counter()
-    config = load_run_config(args)
+    config = common.load_run_config(args)
 
     from hilbridge.nodes.controller import ControllerNode
     from hilbridge.transport import describe
 
-    check_options(args)
-    kwargs = bus_kwargs(args, config)
-    mode = timing_mode(args, config, kwargs)
+    common.check_options(args)
+    kwargs = common.bus_kwargs(args, config)
+    mode = common.timing_mode(args, config, kwargs)
     if kwargs.get("interface") == "virtual":
-        warn(
+        common.warn(
             "controller",
             "the virtual bus is in-process only; nothing outside this process can reach the "
             "controller (use `hilbridge demo`, or -i socketcan)",
         )
     applied = apply_timing(config.timing)
     stop = threading.Event()
-    interrupted = install_stop_handlers(stop)
-    with node_io(args, config, "controller", kwargs, mode, reopen=True) as io:
+    interrupted = common.install_stop_handlers(stop)
+    with common.node_io(args, config, "controller", kwargs, mode, reopen=True) as io:
         node = ControllerNode(
             io.bus,
             config.controller,
@@ -106,16 +96,14 @@ def run(args: argparse.Namespace) -> int:
             "log": args.log,
         }
     )
-    if args.json:
-        print_json(summary)
-    else:
-        print(
-            f"controller: {summary['ticks']} ticks, state {summary['state']}, "
-            f"{summary['frames_rx']} frames in / {summary['frames_tx']} out, "
-            f"{summary['rejected']} rejected, latency p99 {summary['latency_p99_ms']:.3f} ms, "
-            f"{summary['overruns']} overruns",
-            file=sys.stderr,
-        )
+    common.print_summary(
+        args,
+        summary,
+        f"controller: {summary['ticks']} ticks, state {summary['state']}, "
+        f"{summary['frames_rx']} frames in / {summary['frames_tx']} out, "
+        f"{summary['rejected']} rejected, latency p99 {summary['latency_p99_ms']:.3f} ms, "
+        f"{summary['overruns']} overruns",
+    )
     return status
 
 

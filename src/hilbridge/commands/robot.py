@@ -16,20 +16,10 @@ before the robot's first frame; in lockstep the robot waits for its heartbeat).
 from __future__ import annotations
 
 import argparse
-import sys
 import threading
 from typing import Any
 
-from hilbridge.commands.common import (
-    add_common_arguments,
-    bus_kwargs,
-    check_options,
-    install_stop_handlers,
-    load_run_config,
-    node_io,
-    print_json,
-    timing_mode,
-)
+from hilbridge.commands import common
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -40,7 +30,7 @@ def add_subparser(subparsers: Any) -> None:
         description="Virtual robot node: emulates the four drive units and the "
         "localisation sensor of the paper's robot on a CAN bus.",
     )
-    add_common_arguments(p, node="robot")
+    common.add_common_arguments(p, node="robot")
     p.add_argument(
         "--wait-controller",
         type=float,
@@ -61,20 +51,20 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the virtual robot; returns the exit status."""
-    config = load_run_config(args)
+    config = common.load_run_config(args)
 
     from hilbridge.core.trajectory import make_trajectory
     from hilbridge.nodes.robot import RobotNode
     from hilbridge.transport import describe
 
-    check_options(args)
-    kwargs = bus_kwargs(args, config)
-    mode = timing_mode(args, config, kwargs)
+    common.check_options(args)
+    kwargs = common.bus_kwargs(args, config)
+    mode = common.timing_mode(args, config, kwargs)
     lockstep = mode == "lockstep"
     wait = args.wait_controller if args.wait_controller is not None else (10.0 if lockstep else 0.0)
     stop = threading.Event()
-    interrupted = install_stop_handlers(stop)
-    with node_io(args, config, "robot", kwargs, mode) as io:
+    interrupted = common.install_stop_handlers(stop)
+    with common.node_io(args, config, "robot", kwargs, mode) as io:
         node = RobotNode(
             io.bus,
             config.robot,
@@ -105,13 +95,11 @@ def run(args: argparse.Namespace) -> int:
             "log": args.log,
         }
     )
-    if args.json:
-        print_json(summary)
-    else:
-        print(
-            f"robot: {summary['periods']} periods ({summary['sim_s']:.2f} s simulated), "
-            f"{summary['commands_rx']} commands, {summary['watchdog_trips']} watchdog trips, "
-            f"{summary['rejected']} rejected",
-            file=sys.stderr,
-        )
+    common.print_summary(
+        args,
+        summary,
+        f"robot: {summary['periods']} periods ({summary['sim_s']:.2f} s simulated), "
+        f"{summary['commands_rx']} commands, {summary['watchdog_trips']} watchdog trips, "
+        f"{summary['rejected']} rejected",
+    )
     return status
