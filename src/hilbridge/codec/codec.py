@@ -27,6 +27,7 @@ from hilbridge.codec.dbc import (
     CodecError,
     DbcCodec,
     MessageSpec,
+    SignalSpec,
     default_dbc_path,
     finite,
 )
@@ -122,6 +123,11 @@ class Codec(DbcCodec):
         for fid in [fid for fid, spec in self.specs.items() if spec.kind is None]:
             del self.specs[fid]
         self._last_angle: dict[int, float] = {int(u): 0.0 for u in DriveUnit}
+        # a wheel command's message and its Speed / Angle signals, by unit (four per tick)
+        self._wheels: dict[int, tuple[MessageSpec, SignalSpec, SignalSpec]] = {}
+        for u in DriveUnit:
+            spec = self._spec(WheelCommandFrame, u)
+            self._wheels[int(u)] = (spec, spec.signals["Speed"], spec.signals["Angle"])
 
         self.position_id = self._spec(PositionFrame).frame_id
         self.command_ids = {u: self._spec(WheelCommandFrame, u).frame_id for u in DriveUnit}
@@ -244,10 +250,9 @@ class Codec(DbcCodec):
             Unknown drive unit, or ``counter`` out of range.
         """
         try:
-            spec = self._specs[WheelCommandFrame, unit]
+            spec, sig_speed, sig_angle = self._wheels[unit]
         except (KeyError, TypeError):
             raise ValueError(f"unit: unknown drive unit {unit!r}") from None
-        sig_speed, sig_angle = spec.signals["Speed"], spec.signals["Angle"]
         saturated: list[str] = []
         try:  # (NaN compares False: non-finite values are out of range here)
             in_range = (
