@@ -8,7 +8,7 @@ is late the monitor degrades (coast on the model), then stops (zero speed, brake
 
 Time bases
 ----------
-* ``t`` given to the core is always the sensor's time, ``k / sensor_rate_hz``, where ``k``
+* ``t`` given to the core is always the sensor's time, ``k / params.rate_hz``, where ``k``
   advances by ``1 + lost`` per accepted position frame (0 at the first one).
 * ``now`` given to the safety monitor is the wall clock in real time, and sensor time in
   lockstep (so a lockstep run is deterministic however slowly the machine runs). In
