@@ -35,7 +35,7 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[can.Message], d
 
 def _ids() -> tuple[int, frozenset[int]]:
     codec = Codec()
-    return codec.POSITION_ID, frozenset(codec.COMMAND_IDS.values())
+    return codec.position_id, frozenset(codec.command_ids.values())
 
 
 def _groups(messages: list[can.Message]) -> list[list[int]]:

@@ -204,7 +204,7 @@ def test_fast_crc_path_is_byte_identical_to_cantools(monkeypatch: pytest.MonkeyP
 
 def test_a_fast_crc_that_disagrees_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
     """The start-up check: a fastcrc giving other CRCs than cantools is replaced by cantools."""
-    import hilbridge.codec as codec_module
+    import hilbridge.codec.e2e as codec_module
 
     reference = cantools_only_codec(monkeypatch)
     monkeypatch.setattr(codec_module, "_fast_crc8", lambda data: 0x5A)  # wrong for most

@@ -272,7 +272,7 @@ def test_transitions_keep_the_newest() -> None:
 
 def test_default_parameters_are_the_documented_ones() -> None:
     p = SafetyParams()
-    assert (p.sensor_period, p.stale_periods, p.coast_periods, p.recover_frames) == (
+    assert (SafetyMonitor().sensor_period, p.stale_periods, p.coast_periods, p.recover_frames) == (
         0.01,
         3,
         2,

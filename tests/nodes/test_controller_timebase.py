@@ -61,7 +61,7 @@ class Rig:
             clock=self.clock,
         )
         self.robot = Codec()
-        self.commands = frozenset(self.node.codec.COMMAND_IDS.values())
+        self.commands = frozenset(self.node.codec.command_ids.values())
 
     def _listen(self, msg: can.Message) -> None:
         if msg.arbitration_id in self.commands:
@@ -194,9 +194,7 @@ def test_timer_coasts_one_period_ahead_then_holds_when_stopped(rig: Callable[...
 
 def test_jump_check_gets_the_lost_count(rig: Callable[..., Rig]) -> None:
     """After 3 lost frames the robot may have moved 4 periods' worth (no margin here)."""
-    sp = SafetyParams(
-        sensor_period=PERIOD, stale_periods=10, coast_periods=10, max_speed=4.0, jump_margin=0.0
-    )
+    sp = SafetyParams(stale_periods=10, coast_periods=10, max_speed=4.0, jump_margin=0.0)
     r = rig(lockstep=True, safety=sp)
     for k in (0, 1, 2):
         r.position(k, 3.0 + 0.03 * k, 1.0)  # 3 cm per period: within 4 cm

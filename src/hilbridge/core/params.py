@@ -81,10 +81,10 @@ def check_int(field: str, value: object, lo: int, hi: int) -> int:
     Raises
     ------
     ParameterError
-        ``"FIELD: must be an integer in [LO, HI], got VALUE"`` or ``"... must be <= HI ..."``.
+        ``"FIELD: must be an integer >= LO, got VALUE"`` or ``"FIELD: must be <= HI, got VALUE"``.
     """
     if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ParameterError(field, f"must be an integer in [{lo}, {hi}], got {value!r}")
+        raise ParameterError(field, f"must be an integer >= {lo}, got {value!r}")
     if value > hi:
         raise ParameterError(field, f"must be <= {hi}, got {value!r}")
     return value
