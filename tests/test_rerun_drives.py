@@ -16,8 +16,9 @@ from hilbridge.commands.demo import open_run_log
 from hilbridge.config import Config
 from hilbridge.core.safety import SafetyParams
 from hilbridge.drives.config import DrivesConfig
-from hilbridge.nodes.controller import ControllerNode, _Notifier
+from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
+from hilbridge.sdnotify import SystemdNotifier
 
 
 def record(make_bus: Callable[[], can.BusABC], path: Path, protocol: str, seconds: float) -> None:
@@ -31,10 +32,10 @@ def record(make_bus: Callable[[], can.BusABC], path: Path, protocol: str, second
     )
     controller = ControllerNode(
         make_bus(),
-        safety=SafetyParams(sensor_period=0.01),
+        safety=SafetyParams(),
         lockstep=True,
         lockstep_timeout=60.0,
-        notifier=_Notifier(),
+        notifier=SystemdNotifier(None),
         drives=drives,
     )
     robot = RobotNode(
