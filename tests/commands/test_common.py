@@ -37,7 +37,7 @@ def test_the_controller_command_opens_a_reopening_bus(
             seen.append(io.bus)
             yield io
 
-    monkeypatch.setattr("hilbridge.commands.controller.node_io", spy)
+    monkeypatch.setattr("hilbridge.commands.common.node_io", spy)
     argv = ["controller", "-i", "virtual", "-c", channel, "--duration", "0.05", "--realtime"]
     assert main(argv) == 0
     assert len(seen) == 1 and isinstance(seen[0], ReopeningBus)
