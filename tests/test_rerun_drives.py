@@ -12,7 +12,7 @@ import pytest
 
 from hilbridge.cli import main as cli
 from hilbridge.codec import default_dbc_path
-from hilbridge.commands.demo import open_run_log
+from hilbridge.commands.common import open_run_log
 from hilbridge.config import Config
 from hilbridge.core.safety import SafetyParams
 from hilbridge.drives.config import DrivesConfig

@@ -24,7 +24,7 @@ from hilbridge.codec import Codec
 from hilbridge.core.drive import DriveParams, RobotParams
 from hilbridge.core.metrics import max_ss, rms_ss
 from hilbridge.core.model_error import ModelError
-from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError
+from hilbridge.core.params import ControllerParams, NoiseParams
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
 from hilbridge.drives.config import DrivesConfig
