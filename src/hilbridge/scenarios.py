@@ -39,9 +39,10 @@ import can
 
 from hilbridge.codec import Codec, WheelCommandFrame
 from hilbridge.core.drive import DriveParams, RobotParams
-from hilbridge.core.params import ControllerParams, NoiseParams, ParameterError, check_positive
+from hilbridge.core.params import ControllerParams, NoiseParams
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
+from hilbridge.core.validators import ParameterError, check_positive
 from hilbridge.faults import FaultRule, FaultScript, FaultyBus
 from hilbridge.sdnotify import SystemdNotifier
 from hilbridge.timing import ManualClock

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hilbridge.core.params import ParameterError, check_finite, check_int, check_positive
+from hilbridge.core.validators import ParameterError, check_finite, check_int, check_positive
 
 __all__ = ["DriveParams", "DriveState", "DriveUnitModel", "RobotParams"]
 

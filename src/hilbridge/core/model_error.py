@@ -15,7 +15,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from hilbridge.core.params import ParameterError, _finite
+from hilbridge.core.validators import ParameterError, check_finite
 
 __all__ = ["ModelError", "Wheels", "clamp_slip"]
 
@@ -90,7 +90,7 @@ class ModelError:
             ("latency", 0.0, 1.0),
             ("sensor_rate_error", -0.5, 0.5),
         ):
-            v = _finite("model_error", name, getattr(self, name))
+            v = check_finite(f"model_error.{name}", getattr(self, name))
             if not lo <= v <= hi:
                 raise ParameterError(f"model_error.{name}", f"must be in [{lo}, {hi}], got {v}")
             object.__setattr__(self, name, v)
@@ -129,7 +129,7 @@ def _wheels(name: str, value: object, lo: float, hi: float, open_lo: bool) -> Wh
         raise ParameterError(field, f"must be 4 numbers (FL, FR, RL, RR), got {value!r}")
     out = []
     for v in value:
-        x = _finite("model_error", name, v)
+        x = check_finite(f"model_error.{name}", v)
         if (x <= lo if open_lo else x < lo) or x > hi:
             bound = f"> {lo}" if open_lo else f"in [{lo}, {hi}]"
             raise ParameterError(field, f"each must be {bound}, got {list(value)!r}")

@@ -45,7 +45,8 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 from typing import NamedTuple
 
-from hilbridge.core.params import ControllerParams, ParameterError, check_int, check_positive
+from hilbridge.core.params import ControllerParams
+from hilbridge.core.validators import ParameterError, check_int, check_positive
 
 __all__ = [
     "NON_SEVERE_TRANSPORT_FAULTS",

@@ -297,7 +297,7 @@ class StartupParams:
     homing: bool = False
 
     def __post_init__(self) -> None:
-        from hilbridge.core.params import ParameterError, check_positive
+        from hilbridge.core.validators import ParameterError, check_positive
 
         for name in ("boot_timeout", "configure_timeout", "step_timeout", "homing_timeout"):
             check_positive(f"drives.startup.{name}", getattr(self, name))

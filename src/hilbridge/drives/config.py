@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from hilbridge.core.params import ParameterError, check_int, check_positive
+from hilbridge.core.validators import ParameterError, check_int, check_positive
 from hilbridge.drives.cia402_states import StartupParams
 from hilbridge.drives.units import AxisScaling
 

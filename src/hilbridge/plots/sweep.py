@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from hilbridge.sweep.report import KeyStudy
+    from hilbridge.sweep.study import KeyStudy
 
 __all__ = ["plot_key_study", "plot_overview"]
 
@@ -28,7 +28,7 @@ def _figure(w: float, h: float) -> Any:
 
 def plot_key_study(study: KeyStudy, path: Path) -> Path:
     """Write the distribution + sensitivity figure of one swept key to ``path`` (PNG)."""
-    from hilbridge.sweep.report import label_of, level_of
+    from hilbridge.sweep.study import label_of, level_of
 
     fig = _figure(10.0, 3.6)
     ax_box, ax_sens = fig.subplots(1, 2)
@@ -109,7 +109,7 @@ def _scatter(ax: Any, study: KeyStudy) -> None:
     """Error against the drawn value (its largest |entry| for a per-wheel array)."""
     import json
 
-    from hilbridge.sweep.report import level_of
+    from hilbridge.sweep.study import level_of
 
     for ctrl, cell in sorted(study.cells.get(0, {}).items()):
         xs, ys = [], []
@@ -132,7 +132,7 @@ def _scatter(ax: Any, study: KeyStudy) -> None:
 def plot_overview(studies: list[KeyStudy], path: Path) -> Path:
     """Median error per controller at each swept key's last (largest) level: one bar group
     per key, the zero-error baseline (the first level, when shared) as a dashed line."""
-    from hilbridge.sweep.report import label_of
+    from hilbridge.sweep.study import label_of
 
     items = [s for s in studies if s.levels and s.cells.get(len(s.levels) - 1)]
     fig = _figure(10.0, 3.8)
