@@ -12,6 +12,7 @@ import math
 import pytest
 
 from hilbridge.core.drive import DriveParams, DriveState, DriveUnitModel, RobotParams
+from hilbridge.core.params import ControllerParams
 
 PERIOD = 0.01
 
@@ -30,8 +31,8 @@ def test_defaults_are_the_documented_ones() -> None:
         False,
     )
     r = RobotParams()
-    assert (r.x0, r.y0, r.beta0, r.substeps, r.sensor_rate_hz) == (3.0, 1.0, math.pi / 4, 10, 100.0)
-    assert r.sensor_period == 0.01
+    assert (r.x0, r.y0, r.beta0, r.substeps) == (3.0, 1.0, math.pi / 4, 10)
+    assert ControllerParams().rate_hz == 100.0  # the one sensor rate: 10 ms periods
     u = DriveUnitModel(p, 0.02)
     assert u.timeout == pytest.approx(0.06) and u.command_period == 0.02
 
@@ -171,10 +172,8 @@ def test_parameter_messages(kwargs: dict[str, object], message: str) -> None:
 
 def test_parameter_boundaries_accepted() -> None:
     DriveParams(tau_speed=0.0, steer_angle_max=math.pi)
-    RobotParams(substeps=1, sensor_rate_hz=10_000)
+    RobotParams(substeps=1)
     RobotParams(substeps=10_000)
-    with pytest.raises(ValueError, match=r"^robot\.sensor_rate_hz: must be <= 10000"):
-        RobotParams(sensor_rate_hz=10_001)
     with pytest.raises(ValueError, match=r"^robot\.x0"):
         RobotParams(x0=math.nan)
     with pytest.raises(ValueError, match=r"^drive\.command_period"):

@@ -456,8 +456,8 @@ def test_an_implausible_frame_between_on_time_frames_restarts_the_count() -> Non
 
 def test_fault_burst_window_is_inclusive() -> None:
     """Exactly representable times: the last of the burst exactly ``window`` after the first."""
-    p = SafetyParams(sensor_period=0.25, stale_periods=2, coast_periods=2, fault_burst=3)
-    monitor = SafetyMonitor(p)
+    p = SafetyParams(stale_periods=2, coast_periods=2, fault_burst=3)
+    monitor = SafetyMonitor(p, 0.25)
     monitor.on_position(0.0, True)
     monitor.on_position(0.25, True)
     for t in (1.0, 1.25):
@@ -466,8 +466,8 @@ def test_fault_burst_window_is_inclusive() -> None:
 
 
 def test_jump_reach_is_inclusive() -> None:
-    p = SafetyParams(sensor_period=0.25, max_speed=4.0, jump_margin=0.0)  # reach exactly 1 m
-    check = Plausibility(p)
+    p = SafetyParams(max_speed=4.0, jump_margin=0.0)  # reach exactly 1 m
+    check = Plausibility(p, 0.25)
     check.check(0.0, 0.0)
     assert check.check(1.0, 0.0) is None
     assert check.check(2.0 + 1e-9, 0.0) == "jump"
@@ -532,8 +532,8 @@ def test_a_fresh_monitor_reports_no_latch_and_readiness_without_a_backend() -> N
 
 
 def test_stale_boundary_exact_and_the_reported_age() -> None:
-    p = SafetyParams(sensor_period=0.25, stale_periods=2, coast_periods=2)
-    monitor = SafetyMonitor(p)
+    p = SafetyParams(stale_periods=2, coast_periods=2)
+    monitor = SafetyMonitor(p, 0.25)
     monitor.on_position(0.0, True)
     limit = 2 * 0.25 * (1.0 + 1e-9)
     assert monitor.on_tick(limit) is DEGRADED  # exactly at the limit: not yet stale

@@ -216,3 +216,8 @@ class RobustObserver:
             return self.correct(self._px_pred, self._py_pred)
         self._px, self._py = self._px_pred, self._py_pred
         return self.p3, self.p4
+
+    @property
+    def predicted_position(self) -> tuple[float, float]:
+        """Position (m) the model predicts at the current sample (before the correction)."""
+        return self._px_pred, self._py_pred
