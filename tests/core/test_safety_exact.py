@@ -544,3 +544,11 @@ def test_stale_boundary_exact_and_the_reported_age() -> None:
 def test_frozen_frames_message_names_the_field() -> None:
     with pytest.raises(ValueError, match=r"^safety\.frozen_frames: must be an integer >= 0"):
         SafetyParams(frozen_frames=-1)
+
+
+def test_drive_recovery_policy_values() -> None:
+    assert SafetyParams(drive_recovery="auto").drive_recovery == "auto"
+    assert SafetyParams(drive_recovery="manual").drive_recovery == "manual"
+    with pytest.raises(ValueError) as err:
+        SafetyParams(drive_recovery="sometimes")
+    assert str(err.value) == "safety.drive_recovery: must be manual or auto, got 'sometimes'"
