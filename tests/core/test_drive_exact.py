@@ -178,3 +178,12 @@ def test_parameter_boundaries_accepted() -> None:
         RobotParams(x0=math.nan)
     with pytest.raises(ValueError, match=r"^drive\.command_period"):
         DriveUnitModel(DriveParams(), 0.0)
+
+
+def test_boundaries_found_by_mutation_testing() -> None:
+    DriveParams(steer_angle_max=math.pi + 1e-12)  # the tolerance itself is accepted
+    with pytest.raises(ValueError, match=r"^robot\.substeps"):
+        RobotParams(substeps=10_001)
+    u = DriveUnitModel(DriveParams(ideal=True, watchdog_periods=3.0), PERIOD)
+    u.command(0.0, 1.0, 0.0)
+    assert not u.check_watchdog(u.timeout + 1e-9)  # exactly timeout + tolerance: not yet
