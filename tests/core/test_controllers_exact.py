@@ -233,3 +233,8 @@ def test_pid_default_gains_together() -> None:
     assert law.xi(0.01, 0.13, 0.14, 0.0, 1.0, 1.0, ref) == pytest.approx(
         (1.0 - 9 * 0.13, 2.0 - 9 * 0.14), rel=1e-12
     )
+
+
+def test_dfl_inverse_flags_a_non_finite_f_alone() -> None:
+    # p3 = p4: f = 0.8 (xi1 + xi2) overflows, omega = 0.8 (xi2 - xi1) / zeta = 0 is fine
+    assert dfl_inverse(1.5e308, 1.5e308, 0.8, 0.8, 1.0, Limits()) == (0.0, 0.0, True)
