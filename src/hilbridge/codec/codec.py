@@ -253,7 +253,7 @@ class Codec(DbcCodec):
             spec, sig_speed, sig_angle = self._wheels[unit]
         except (KeyError, TypeError):
             raise ValueError(f"unit: unknown drive unit {unit!r}") from None
-        saturated: list[str] = []
+        saturated: list[str] = []  # stays empty in the usual case (in range)
         try:  # (NaN compares False: non-finite values are out of range here)
             in_range = (
                 sig_speed.lo <= speed <= sig_speed.hi and sig_angle.lo <= angle <= sig_angle.hi
@@ -280,7 +280,7 @@ class Codec(DbcCodec):
             "Speed": speed,
             "Angle": angle,
         }
-        return self.pack(spec, data, counter), tuple(saturated)
+        return self.pack(spec, data, counter), tuple(saturated) if saturated else ()
 
     def _encode_wheel(self, frame: WheelCommandFrame, counter: int | None) -> Encoded:
         msg, saturated = self.encode_wheel(

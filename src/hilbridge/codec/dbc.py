@@ -133,6 +133,11 @@ class SignalSpec:
 
         Every replaced or limited value appends the signal's name to ``saturated``.
         """
+        try:
+            if self.lo <= value <= self.hi:  # the usual case: nothing to saturate
+                return int(round(value)) if self.is_int else float(value)
+        except TypeError:
+            pass
         if not finite(value):
             saturated.append(self.name)
             v = min(max(safe, self.lo), self.hi)

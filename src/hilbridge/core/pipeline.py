@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 
 from hilbridge.core.controllers import dfl_inverse, make_law
-from hilbridge.core.kinematics import wheel_setpoints_at
+from hilbridge.core.kinematics import SPEED_EPS
 from hilbridge.core.observer import RobustObserver
 from hilbridge.core.params import ControllerParams
 from hilbridge.core.plant import compensator_step
@@ -34,6 +34,9 @@ __all__ = ["WheelSetpoint", "TickOutput", "ControllerCore", "POSITION_MAX"]
 
 #: A measured coordinate beyond this magnitude (m) is rejected as a lost measurement.
 POSITION_MAX = 1.0e6
+
+_HALF_PI = 0.5 * math.pi
+_HALF_PI_TOL = _HALF_PI + 1e-12  # as in kinematics.nearest_equivalent
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,55 @@ class TickOutput:
 
 def _fin(v: float, fallback: float = 0.0) -> float:
     return v if math.isfinite(v) else fallback
+
+
+# The tick's fast path (what `hilbridge bench` shows buys about 3 % of the tick: records
+# filled without the frozen dataclass __init__, and kinematics.wheel_setpoints inlined in
+# _control). tests/core/test_pipeline_fast_path.py checks that every output equals the
+# generic path's (plain records, kinematics.wheel_setpoints_at) over closed-loop runs.
+# A frozen dataclass's generated __init__ sets each field through object.__setattr__;
+# filling the instance dict directly gives the same object (equal, hashable, same repr).
+# Neither class has a __post_init__, so nothing is skipped.
+_new = object.__new__
+
+
+def _setpoint(speed: float, angle: float) -> WheelSetpoint:
+    """``WheelSetpoint(speed, angle)`` (hot path)."""
+    w = _new(WheelSetpoint)
+    d = w.__dict__
+    d["speed"] = speed
+    d["angle"] = angle
+    return w
+
+
+def _tick_output(
+    t: float,
+    v: float,
+    omega: float,
+    wheels: tuple[WheelSetpoint, WheelSetpoint, WheelSetpoint, WheelSetpoint],
+    x_f: float,
+    y_f: float,
+    p3_hat: float,
+    p4_hat: float,
+    e_x: float,
+    e_y: float,
+    saturated: bool,
+) -> TickOutput:
+    """``TickOutput(...)`` with the fields in declaration order (hot path)."""
+    o = _new(TickOutput)
+    d = o.__dict__
+    d["t"] = t
+    d["v"] = v
+    d["omega"] = omega
+    d["wheels"] = wheels
+    d["x_f"] = x_f
+    d["y_f"] = y_f
+    d["p3_hat"] = p3_hat
+    d["p4_hat"] = p4_hat
+    d["e_x"] = e_x
+    d["e_y"] = e_y
+    d["saturated"] = saturated
+    return o
 
 
 class ControllerCore:
@@ -240,10 +292,32 @@ class ControllerCore:
         v = zeta
         sat = sat or zeta >= self._zeta_max
 
+        # kinematics.wheel_setpoints (exact rigid body, nearest equivalent angle), inlined:
+        # the same operations in the same order, without the per-wheel calls and tuples
         prev = self._angles
-        setpoints = wheel_setpoints_at(v, omega, self._positions, prev)
-        speeds = [s for s, _ in setpoints]
-        angles = [a for _, a in setpoints]
+        speeds = [0.0, 0.0, 0.0, 0.0]
+        angles = [0.0, 0.0, 0.0, 0.0]
+        hypot, atan2, isfinite = math.hypot, math.atan2, math.isfinite
+        pi = math.pi
+        for i, (a_i, b_i) in enumerate(self._positions):
+            gx = v - omega * b_i
+            gy = omega * a_i
+            s = hypot(gx, gy)
+            a_prev = prev[i]
+            if s < SPEED_EPS:
+                # direction undefined at standstill: hold the previous angle, zero speed
+                speeds[i], angles[i] = 0.0, a_prev
+                continue
+            a = atan2(gy, gx)
+            # kinematics.nearest_equivalent(s, a, a_prev), inlined
+            if a > _HALF_PI:
+                s, a = -s, a - pi
+            elif a < -_HALF_PI:
+                s, a = -s, a + pi
+            alt = a - pi if a > 0.0 else a + pi
+            if abs(alt) <= _HALF_PI_TOL and abs(alt - a_prev) < abs(a - a_prev):
+                s, a = -s, alt
+            speeds[i], angles[i] = s, a
         speed_max = self._speed_max
         s_max = max(abs(speeds[0]), abs(speeds[1]), abs(speeds[2]), abs(speeds[3]))
         if s_max > speed_max:
@@ -258,10 +332,9 @@ class ControllerCore:
         self._t_out = t
         step_max = self._rate_max * elapsed
         angle_max = self._angle_max
-        isfinite = math.isfinite
         wheels = []
         for i in range(4):
-            # (s, a) is already the equivalent nearest a_prev (wheel_setpoints_at chose it); the
+            # (s, a) is already the equivalent nearest a_prev: the first loop chose it, the
             # speed scaling (k > 0) does not change it; nearest_equivalent is idempotent
             s, a = speeds[i], angles[i]
             a_prev = prev[i]
@@ -272,23 +345,23 @@ class ControllerCore:
             s = min(max(s if isfinite(s) else 0.0, -speed_max), speed_max)
             if not isfinite(a):
                 a = a_prev
-            wheels.append(WheelSetpoint(s, a))
+            wheels.append(_setpoint(s, a))
             angles[i] = a
         self._angles = (angles[0], angles[1], angles[2], angles[3])
         self._f = f
         self._v_held, self._omega_held = v, omega
-        return TickOutput(
-            t=t,
-            v=v,
-            omega=omega,
-            wheels=(wheels[0], wheels[1], wheels[2], wheels[3]),
-            x_f=_fin(x_f),
-            y_f=_fin(y_f),
-            p3_hat=_fin(p3),
-            p4_hat=_fin(p4),
-            e_x=_fin(x_f - ref.x),
-            e_y=_fin(y_f - ref.y),
-            saturated=sat,
+        return _tick_output(
+            t,
+            v,
+            omega,
+            (wheels[0], wheels[1], wheels[2], wheels[3]),
+            x_f if isfinite(x_f) else 0.0,
+            y_f if isfinite(y_f) else 0.0,
+            p3 if isfinite(p3) else 0.0,
+            p4 if isfinite(p4) else 0.0,
+            _fin(x_f - ref.x),
+            _fin(y_f - ref.y),
+            sat,
         )
 
     @property
