@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hilbridge.busload import bus_load, frame_bits_worst_case, message_period
+from hilbridge.busload import bus_load, format_table, frame_bits_worst_case, message_period
 from hilbridge.codec import Codec, MessageInfo
 
 
@@ -46,3 +46,25 @@ def test_hilbridge_budget_at_500k_and_250k() -> None:
     assert r250.load == pytest.approx(2 * r500.load)
     assert sum(m.load for m in r500.messages) == pytest.approx(r500.load)
     assert bus_load(msgs, 500_000, 200.0).load > r500.load
+
+
+def test_table_columns_stay_apart_and_overload_is_said() -> None:
+    """Issue 13: at 1e6 Hz the columns ran together ("872501500174500.30")."""
+    infos = Codec().message_info()
+    for rate, bitrate in ((100.0, 500_000), (1e5, 125_000), (1e6, 10_000)):
+        result = bus_load(infos, bitrate=bitrate, rate_hz=rate)
+        lines = format_table(result).splitlines()
+        rows = lines[1 : 1 + len(infos)]
+        for row, info in zip(rows, infos, strict=True):
+            cells = row.split()
+            assert cells[0] == f"0x{info.frame_id:03X}" and cells[1] == info.name
+            assert float(cells[-1]) == pytest.approx(
+                100 * next(m.load for m in result.messages if m.frame_id == info.frame_id),
+                abs=0.01,
+            )
+        total = lines[1 + len(infos)].split()
+        assert total[0] == "total" and float(total[-1]) == pytest.approx(
+            100 * result.load, abs=0.01
+        )
+        assert float(total[-2]) == pytest.approx(result.bits_per_s, abs=1)
+        assert ("overloaded" in lines[-1]) == (result.load > 1.0)

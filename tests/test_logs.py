@@ -18,7 +18,16 @@ import can
 import pytest
 from logs_fixtures import edit_sidecar, small_log
 
-from hilbridge.logs import LogError, RunLog, read_log, read_sidecar, sidecar_path
+from hilbridge.logs import (
+    DIGEST_HEAD_FRAMES,
+    FrameDigest,
+    LogError,
+    RunLog,
+    check_sidecar,
+    read_log,
+    read_sidecar,
+    sidecar_path,
+)
 
 # (suffix, timestamp resolution of the format in s, keeps direction)
 FORMATS = [
@@ -459,3 +468,162 @@ def test_a_text_log_cut_mid_line_says_truncated(tmp_path: Path) -> None:
     (tmp_path / "cut.log").write_bytes(text[:cut])
     with pytest.raises(ValueError, match=r"cut\.log: line \d+: .*truncated"):
         read_log(tmp_path / "cut.log")
+
+
+# --------------------------------------------------------------------------- sidecar vs log
+
+
+@pytest.mark.parametrize("suffix", [f for f, _, _ in FORMATS] + [".mf4"])
+def test_frame_digest_survives_every_format(tmp_path: Path, suffix: str) -> None:
+    """What the sidecar hashes (ID, extended flag, payload) is what every format keeps."""
+    if suffix == ".mf4":
+        pytest.importorskip("asammdf")  # the dev extra installs it; without it: other formats
+    msgs = [m for m in sample_messages() if suffix != ".mf4" or m.dlc > 0]
+    path = tmp_path / f"run{suffix}"
+    write(path, msgs)
+    got = read_log(path)
+    side = got.sidecar
+    assert side is not None and side["frames_sha256"] == FrameDigest.of(msgs).hexdigest
+    assert side["head_sha256"] == FrameDigest.of(msgs[:DIGEST_HEAD_FRAMES]).hexdigest
+    assert check_sidecar(got, side).refused is None
+
+
+def test_another_runs_sidecar_is_refused_with_the_reason(tmp_path: Path) -> None:
+    a, b = tmp_path / "a.blf", tmp_path / "b.blf"
+    msgs = sample_messages()
+    write(a, msgs)
+    # the same IDs and counts, other payloads: only the digest tells them apart
+    write(b, [_zeroed(m) for m in msgs])
+    log_a = read_log(a)
+    assert check_sidecar(log_a, read_sidecar(a)).refused is None
+    reason = check_sidecar(log_a, read_sidecar(b)).refused
+    assert reason is not None and "SHA-256 differs" in reason and "another run" in reason
+    # another frame count or another ID mix is named as such
+    c = tmp_path / "c.blf"
+    write(c, msgs[:-1])
+    assert "records 299 frames, the log holds 300" in str(
+        check_sidecar(log_a, read_sidecar(c)).refused
+    )
+    d = tmp_path / "d.blf"
+    write(d, [*msgs[:-1], _zeroed(msgs[-1], arbitration_id=0x7FF)])
+    assert "frames of ID" in str(check_sidecar(log_a, read_sidecar(d)).refused)
+
+
+def test_sidecar_of_another_schema_is_refused(tmp_path: Path) -> None:
+    path = small_log(tmp_path / "run.blf")
+    edit_sidecar(path, schema="hilbridge-runlog/99")
+    reason = check_sidecar(read_log(path), read_sidecar(path)).refused
+    assert (
+        reason == "its schema is 'hilbridge-runlog/99', this hilbridge reads 'hilbridge-runlog/1'"
+    )
+
+
+def test_sidecar_without_digest_is_checked_on_its_counts(tmp_path: Path) -> None:
+    """Sidecars written before the digest existed: frames, IDs and time span checked."""
+    a, b = tmp_path / "a.blf", tmp_path / "b.blf"
+    msgs = sample_messages()
+    write(a, msgs)
+    write(b, [_zeroed(m) for m in msgs])
+    edit_sidecar(b, frames_sha256=None, head_sha256=None)
+    log_a = read_log(a)
+    assert check_sidecar(log_a, read_sidecar(b)).refused is None  # same frames, same time span
+    old_a = read_sidecar(a)
+    assert old_a is not None
+    old_a.update(frames_sha256=None, last_timestamp=old_a["last_timestamp"] + 0.5)
+    reason = check_sidecar(log_a, old_a).refused
+    assert reason is not None and "without frame digest" in reason
+    edit_sidecar(b, ids={"0x100": 1})
+    assert "frames of ID" in str(check_sidecar(log_a, read_sidecar(b)).refused)
+
+
+def test_a_cut_log_is_checked_on_its_first_frames(tmp_path: Path) -> None:
+    msgs = sample_messages(3000)
+    full, other = tmp_path / "full.blf", tmp_path / "other.blf"
+    write(full, msgs)
+    write(other, [_zeroed(m) for m in msgs])
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
+    part = read_log(cut, partial=True)
+    assert not part.complete and len(part.messages) > DIGEST_HEAD_FRAMES
+    assert check_sidecar(part, read_sidecar(full)).refused is None
+    reason = check_sidecar(part, read_sidecar(other)).refused
+    assert reason is not None and f"first {DIGEST_HEAD_FRAMES} frames" in reason
+
+
+def _zeroed(msg: can.Message, **changes: object) -> can.Message:
+    """``msg`` with an all-0xA5 payload of the same length (and ``changes``)."""
+    fields = {
+        "timestamp": msg.timestamp,
+        "arbitration_id": msg.arbitration_id,
+        "is_extended_id": msg.is_extended_id,
+        "data": bytes([0xA5] * len(msg.data)),
+        "dlc": msg.dlc,
+        "is_rx": msg.is_rx,
+        "channel": msg.channel,
+    }
+    fields.update(changes)
+    return can.Message(**fields)  # type: ignore[arg-type]
+
+
+def test_frames_changed_after_the_recording_warn(tmp_path: Path) -> None:
+    """The same run with a frame edited later: not another run, but said."""
+    path = tmp_path / "run.blf"
+    msgs = sample_messages(1000)
+    write(path, msgs)
+    edited = list(read_log(path).messages)
+    edited[901] = _zeroed(edited[901])  # frame 901: 8 data bytes
+    assert bytes(edited[901].data) != bytes(msgs[901].data)
+    contents = dataclasses.replace(read_log(path), messages=edited)
+    check = check_sidecar(contents, read_sidecar(path))
+    assert check.refused is None
+    assert check.warning is not None and "edited or corrupted" in check.warning
+    # the same edit within the first frames: that is where other runs differ: refused
+    edited = list(read_log(path).messages)
+    edited[11] = _zeroed(edited[11])
+    contents = dataclasses.replace(read_log(path), messages=edited)
+    assert "another run" in str(check_sidecar(contents, read_sidecar(path)).refused)
+
+
+# --------------------------------------------------------------------------- what errors say
+
+
+def test_partial_is_said_to_help_only_when_frames_came_before_the_break(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 13: --partial was suggested for an empty file, random bytes, a missing asammdf
+    and a corrupt sidecar, where it keeps nothing."""
+    full = tmp_path / "full.blf"
+    write(full, sample_messages(3000))
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
+    empty = tmp_path / "empty.blf"
+    empty.write_bytes(b"")
+    noise = tmp_path / "noise.blf"
+    noise.write_bytes(bytes((k * 97 + 13) % 256 for k in range(4096)))
+    bad_side = tmp_path / "bad.blf"
+    write(bad_side, sample_messages(10))
+    sidecar_path(bad_side).write_text('{"schema": 1, garbage')
+    helps = {}
+    for path in (cut, empty, noise, bad_side):
+        with pytest.raises(LogError) as err:
+            read_log(path)
+        helps[path.name] = err.value.partial_helps
+    assert helps == {"cut.blf": True, "empty.blf": False, "noise.blf": False, "bad.blf": False}
+    assert read_log(cut, partial=True).messages  # where it is said to help, it does
+
+    pytest.importorskip("asammdf")  # the dev extra installs it: a real .mf4 to read
+    import can.io.mf4
+
+    mf4 = tmp_path / "run.mf4"
+    write(mf4, [m for m in sample_messages(20) if m.dlc > 0])
+    monkeypatch.setattr(can.io.mf4, "asammdf", None)  # as on a machine without it
+    with pytest.raises(LogError, match="asammdf") as err:
+        read_log(mf4)
+    assert err.value.partial_helps is False
+
+
+def test_a_directory_is_not_called_missing(tmp_path: Path) -> None:
+    with pytest.raises(LogError, match="is a directory, not a log file"):
+        read_log(tmp_path)
+    with pytest.raises(LogError, match="no such log file"):
+        read_log(tmp_path / "missing.blf")

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import itertools
 import logging
+import os
 
 import can
 import pytest
@@ -82,14 +84,38 @@ def test_unknown_interface_error_names_the_bus() -> None:
         transport.open_bus(interface="no-such-interface", channel="x")
 
 
-def test_unknown_configured_interface_is_reported(
-    no_can_config: None, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+def test_unknown_configured_interface_is_an_error(
+    no_can_config: None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """Issue 13 (behaviour change): a typo in CAN_INTERFACE was a warning followed by a run
+    on the in-process virtual bus; it is an error naming where it came from."""
     monkeypatch.setattr(transport, "socketcan_available", lambda channel="vcan0": False)
     monkeypatch.setenv("CAN_INTERFACE", "socketcn")  # a typo
-    with caplog.at_level(logging.WARNING, logger="hilbridge.transport"):
-        assert transport.resolve_bus_kwargs({})["interface"] == "virtual"
-    assert any("socketcn" in r.getMessage() for r in caplog.records)
+    with pytest.raises(transport.BusError, match=r"CAN_INTERFACE=socketcn.*-i/--interface"):
+        transport.resolve_bus_kwargs({})
+    # an explicit interface does not read python-can's configuration at all
+    assert transport.resolve_bus_kwargs({"interface": "virtual"})["interface"] == "virtual"
+
+
+@pytest.mark.parametrize(
+    ("code", "hint"),
+    [
+        (errno.EAFNOSUPPORT, "this kernel has no SocketCAN .*hil/with-vcan"),
+        (errno.ENODEV, "no network interface 'can7'.*hil/can-up can7"),
+    ],
+)
+def test_socketcan_errors_say_what_to_do(
+    monkeypatch: pytest.MonkeyPatch, code: int, hint: str
+) -> None:
+    """Issue 13: "-i socketcan" on a kernel without CAN said only "[Errno 97] Address
+    family not supported by protocol"."""
+
+    def refuse(**kwargs: object) -> None:
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(transport.can, "Bus", refuse)
+    with pytest.raises(transport.BusError, match=f"cannot open CAN bus socketcan:can7: .*{hint}"):
+        transport.open_bus(interface="socketcan", channel="can7")
 
 
 def test_no_configured_interface_is_not_a_warning(

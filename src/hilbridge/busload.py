@@ -153,23 +153,41 @@ def bus_load(
 
 
 def format_table(result: BusLoad) -> str:
-    """Plain-text table of a :class:`BusLoad`."""
-    lines = [
-        f"{'ID':>6}  {'message':<22}{'DLC':>4}{'period ms':>11}{'bits':>6}"
-        f"{'bit/s':>10}{'load %':>9}"
-    ]
-    for r in result.messages:
-        period = f"{r.period * 1000:.1f}" if r.period else "-"
-        lines.append(
-            f"0x{r.frame_id:03X}  {r.name:<22}{r.dlc:>4}{period:>11}{r.bits:>6}"
-            f"{r.bits_per_s:>10.0f}{100 * r.load:>9.2f}"
+    """Plain-text table of a :class:`BusLoad`: columns as wide as their widest value.
+
+    A total load above 100 % ends with a line saying the bus cannot carry it.
+    """
+    header = ("ID", "message", "DLC", "period ms", "bits", "bit/s", "load %")
+    rows = [
+        (
+            f"0x{r.frame_id:03X}",
+            r.name,
+            str(r.dlc),
+            f"{r.period * 1000:.3g}" if r.period else "-",
+            str(r.bits),
+            f"{r.bits_per_s:.0f}",
+            f"{100 * r.load:.2f}",
         )
-    lines.append(
-        f"{'':6}  {'total':<22}{'':4}{'':11}{'':6}{result.bits_per_s:>10.0f}"
-        f"{100 * result.load:>9.2f}"
-    )
+        for r in result.messages
+    ]
+    rows.append(("", "total", "", "", "", f"{result.bits_per_s:.0f}", f"{100 * result.load:.2f}"))
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+
+    def line(row: tuple[str, ...]) -> str:
+        cells = [
+            cell.ljust(w) if i == 1 else cell.rjust(w)
+            for i, (cell, w) in enumerate(zip(row, widths, strict=True))
+        ]
+        return "  ".join(cells).rstrip()
+
+    lines = [line(header), *(line(row) for row in rows)]
     lines.append(
         f"worst-case load {100 * result.load:.1f} % of {result.bitrate} bit/s "
         f"(ticks at {result.rate_hz:g} Hz, worst-case bit stuffing, Davis et al. 2007)"
     )
+    if result.load > 1.0:
+        lines.append(
+            f"overloaded: the messages need {result.bits_per_s:.0f} bit/s, "
+            f"{result.load:.1f} times what a {result.bitrate} bit/s bus carries"
+        )
     return "\n".join(lines)

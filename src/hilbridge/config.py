@@ -567,8 +567,11 @@ def apply_overrides(config: Config, /, **dotted: object) -> Config:
     return from_mapping(Config, table)
 
 
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--config FILE`` and repeatable ``--set KEY=VALUE`` to a command's parser."""
+def add_config_arguments(parser: argparse.ArgumentParser) -> Any:
+    """Add ``--config FILE`` and repeatable ``--set KEY=VALUE`` to a command's parser.
+
+    Returns the argument group ("configuration") they are in.
+    """
     group = parser.add_argument_group("configuration")
     group.add_argument(
         "--config",
@@ -584,6 +587,7 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
         dest="config_set",
         help="override one setting, e.g. --set controller.rate_hz=50 (repeatable)",
     )
+    return group
 
 
 def config_from_args(args: argparse.Namespace, **dotted: object) -> Config:

@@ -12,7 +12,8 @@ Exit codes of every subcommand:
 ==  ==========================================================================
 0   done; every check passed
 1   a check failed (``rerun`` mismatches, a failed scenario, ``bench --check``,
-    ``config --check`` of an invalid file, a log that could not be closed cleanly)
+    ``config --check`` of an invalid file, an ``idplan`` overlap, an overloaded
+    ``busload``, a log that could not be closed cleanly)
 2   bad input or usage (an option, a file, a configuration, a DBC, a bus)
 ==  ==========================================================================
 

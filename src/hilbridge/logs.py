@@ -61,9 +61,13 @@ from hilbridge.jsonable import jsonable
 
 __all__ = [
     "SIDECAR_SCHEMA",
+    "SidecarCheck",
     "LogContents",
     "LogError",
     "RunLog",
+    "check_sidecar",
+    "DIGEST_HEAD_FRAMES",
+    "FrameDigest",
     "dbc_sha256",
     "load_sidecar",
     "log_suffix",
@@ -88,12 +92,23 @@ class LogError(HilbridgeError, ValueError):
 
     ``str(err)`` reads ``"PATH: WHERE: what went wrong"``; ``where`` is e.g. ``"line 12"``,
     ``"byte offset 4096"`` or ``"frame 31"`` (empty when it concerns the whole file).
+    ``partial_helps`` is True when frames were read before the break, i.e. when reading
+    with ``partial=True`` would keep some (not for an empty file, random bytes, a format
+    whose reader is not installed or a bad sidecar).
     """
 
-    def __init__(self, path: str | os.PathLike[str], where: str, message: str) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        where: str,
+        message: str,
+        *,
+        partial_helps: bool = False,
+    ) -> None:
         self.path = Path(path)
         self.where = where
         self.message = message
+        self.partial_helps = partial_helps
         super().__init__(f"{self.path}: {where}: {message}" if where else f"{path}: {message}")
 
 
@@ -109,6 +124,56 @@ def log_suffix(path: str | os.PathLike[str]) -> str:
     if suffixes and suffixes[-1] == ".gz":
         suffixes = suffixes[:-1]
     return suffixes[-1] if suffixes else ""
+
+
+#: Frames hashed into the sidecar's ``head_sha256`` (checks a truncated log's beginning).
+DIGEST_HEAD_FRAMES = 256
+
+
+class FrameDigest:
+    """SHA-256 of a log's frames (ID, standard/extended, payload; error frames left out).
+
+    Timestamps, channel and direction are not hashed, so a ``candump`` capture of a
+    replay hashes like the log replayed; every log format python-can writes keeps what is
+    hashed. The first :data:`DIGEST_HEAD_FRAMES` frames are also hashed on their own
+    (``head``), so the beginning of a truncated log can still be checked.
+    """
+
+    def __init__(self) -> None:
+        self._all = hashlib.sha256()
+        self._head: str | None = None
+        self.count = 0
+
+    def update(self, msg: can.Message) -> None:
+        """Hash one frame (error frames are skipped)."""
+        if msg.is_error_frame:
+            return
+        data = bytes(msg.data or b"")
+        flags = 1 if msg.is_extended_id else 0
+        self._all.update(
+            msg.arbitration_id.to_bytes(4, "little") + bytes((flags, len(data))) + data
+        )
+        self.count += 1
+        if self.count == DIGEST_HEAD_FRAMES:
+            self._head = self._all.hexdigest()
+
+    @property
+    def hexdigest(self) -> str:
+        """Digest of every frame hashed so far."""
+        return self._all.hexdigest()
+
+    @property
+    def head(self) -> str | None:
+        """Digest of the first :data:`DIGEST_HEAD_FRAMES` frames (None with fewer)."""
+        return self._head
+
+    @classmethod
+    def of(cls, messages: list[can.Message]) -> FrameDigest:
+        """The digest of a list of frames."""
+        digest = cls()
+        for msg in messages:
+            digest.update(msg)
+        return digest
 
 
 def dbc_sha256(path: str | os.PathLike[str]) -> str:
@@ -207,6 +272,7 @@ class RunLog:
         self.tx = 0
         self.rx = 0
         self._ids: Counter[str] = Counter()
+        self._digest = FrameDigest()
         self._first_t: float | None = None
         self._last_t: float | None = None
         self._last_flush = time.monotonic()
@@ -283,6 +349,7 @@ class RunLog:
             else:
                 self.rx += 1
             self._ids[f"0x{msg.arbitration_id:X}"] += 1
+            self._digest.update(msg)
             if self._first_t is None:
                 self._first_t = t
             self._last_t = t
@@ -331,6 +398,9 @@ class RunLog:
                 "tx": self.tx,
                 "rx": self.rx,
                 "ids": dict(sorted(self._ids.items())),
+                "frames_sha256": self._digest.hexdigest,
+                "head_sha256": self._digest.head,
+                "head_frames": DIGEST_HEAD_FRAMES,
                 "first_timestamp": self._first_t,
                 "last_timestamp": self._last_t,
                 "error": self.error,
@@ -440,6 +510,85 @@ def load_sidecar(
     if not isinstance(data, dict):
         raise LogError(side, "", "the sidecar is not a JSON object")
     return data
+
+
+@dataclasses.dataclass(frozen=True)
+class SidecarCheck:
+    """What :func:`check_sidecar` found.
+
+    Attributes
+    ----------
+    refused : str or None
+        Why the sidecar is not this log's (another run, another schema); None if it is.
+    warning : str or None
+        The sidecar is this log's, but the log's frames changed after the recording
+        (an edited or corrupted file): the frames differ after its first
+        :data:`DIGEST_HEAD_FRAMES`.
+    """
+
+    refused: str | None = None
+    warning: str | None = None
+
+
+def check_sidecar(contents: LogContents, sidecar: dict[str, Any] | None) -> SidecarCheck:
+    """Check that ``sidecar`` describes the frames of ``contents`` (a log just read).
+
+    Refused: another schema; for a complete sidecar and a complete log, another frame
+    count or another number of frames of an ID; frames whose SHA-256 (:class:`FrameDigest`)
+    differs from the recorded one already in the first :data:`DIGEST_HEAD_FRAMES` (the
+    whole log when shorter), which is where two runs of other configurations, noise or
+    seeds part; a log cut short is checked on those first frames alone. A sidecar written
+    before the digest was recorded is checked on the time span of its frames instead (a
+    capture of a replay does not keep that: it needs ``--force``). Frames that differ only
+    later give a warning: the same run, edited or corrupted after the recording.
+    """
+    if sidecar is None:
+        return SidecarCheck()
+    schema = sidecar.get("schema")
+    if schema != SIDECAR_SCHEMA:
+        return SidecarCheck(f"its schema is {schema!r}, this hilbridge reads {SIDECAR_SCHEMA!r}")
+    digest = FrameDigest.of(contents.messages)
+    head = sidecar.get("head_sha256")
+    head_differs = isinstance(head, str) and digest.head is not None and head != digest.head
+    another_run = (
+        f"the log's first {DIGEST_HEAD_FRAMES} frames are not the ones it records "
+        "(SHA-256 differs): another run"
+    )
+    if not (contents.complete and sidecar.get("complete") is True):
+        return SidecarCheck(another_run if head_differs else None)
+    expected = sidecar.get("frames")
+    if type(expected) is int and expected != len(contents.messages):
+        return SidecarCheck(f"it records {expected} frames, the log holds {len(contents.messages)}")
+    ids = sidecar.get("ids")
+    if isinstance(ids, dict):
+        seen = Counter(f"0x{m.arbitration_id:X}" for m in contents.messages)
+        for key in sorted(set(ids) | set(seen)):
+            if ids.get(key, 0) != seen.get(key, 0):
+                return SidecarCheck(
+                    f"it records {ids.get(key, 0)} frames of ID {key}, the log holds "
+                    f"{seen.get(key, 0)}"
+                )
+    recorded = sidecar.get("frames_sha256")
+    if isinstance(recorded, str):
+        if recorded == digest.hexdigest:
+            return SidecarCheck()
+        if head_differs or digest.head is None:  # differs early (or a short log differs)
+            return SidecarCheck(another_run.replace(f"first {DIGEST_HEAD_FRAMES} ", ""))
+        return SidecarCheck(
+            warning=f"its first {DIGEST_HEAD_FRAMES} frames match, later ones differ from the "
+            "recording (SHA-256): edited or corrupted after the run?"
+        )
+    # an older sidecar without the digest: the time span of the frames is all that
+    # tells another run of the same length apart
+    first, last = sidecar.get("first_timestamp"), sidecar.get("last_timestamp")
+    if isinstance(first, int | float) and isinstance(last, int | float) and contents.messages:
+        span = contents.messages[-1].timestamp - contents.messages[0].timestamp
+        if abs((last - first) - span) > 1e-3:
+            return SidecarCheck(
+                f"it records frames over {last - first:.3f} s, the log's span "
+                f"{span:.3f} s (a sidecar without frame digest: another run?)"
+            )
+    return SidecarCheck()
 
 
 class _BreakError(Exception):
@@ -695,15 +844,19 @@ def read_log(path: str | os.PathLike[str], *, partial: bool = False) -> LogConte
         differs from a complete sidecar's.
     """
     p = Path(path)
+    if p.is_dir():
+        raise LogError(p, "", "is a directory, not a log file")
     if not p.is_file():
-        raise LogError(p, "", "no such log file")
+        raise LogError(p, "", "no such log file" if not p.exists() else "not a regular file")
     sidecar = read_sidecar(p)
     messages: list[can.Message] = []
     try:
         complete, problem = _read_frames(p, messages)
     except _BreakError as brk:
         if not partial or (not messages and brk.where in ("", "byte offset 0")):
-            raise LogError(p, brk.where, brk.message) from brk.__cause__
+            raise LogError(
+                p, brk.where, brk.message, partial_helps=bool(messages)
+            ) from brk.__cause__
         return LogContents(p, messages, sidecar, False, f"{brk.where}: {brk.message}")
     except OSError as exc:
         raise LogError(p, "", f"cannot read: {exc}") from exc
@@ -716,6 +869,6 @@ def read_log(path: str | os.PathLike[str], *, partial: bool = False) -> LogConte
             where = f"frame {len(messages)}"
             msg = f"the sidecar records {expected} frames, the file holds {len(messages)}"
             if not partial:
-                raise LogError(p, where, msg + " (truncated?)")
+                raise LogError(p, where, msg + " (truncated?)", partial_helps=bool(messages))
             return LogContents(p, messages, sidecar, False, f"{where}: {msg}")
     return LogContents(p, messages, sidecar, complete, problem)

@@ -26,8 +26,9 @@ class ReportData:
     ----------
     period : float
         Sensor period (s) of the time base.
-    trajectory : TrajectorySpec
-        The run's reference (sidecar configuration, else the default).
+    trajectory : TrajectorySpec or None
+        The run's reference, from the sidecar's configuration; None without one (a log
+        from another tool): the reference is then unknown and no tracking error is given.
     source : str
         Where ``period`` and ``trajectory`` came from (``"sidecar"`` or ``"defaults"``).
     frames : list of tuple
@@ -88,8 +89,6 @@ def decode_log(contents: Any, dbc_path: str | None) -> ReportData:
     hilbridge.rerun.RerunError
         No frame of the log is in the DBC.
     """
-    import dataclasses
-
     from hilbridge.codec import (
         Codec,
         ControllerStatusFrame,
@@ -105,7 +104,7 @@ def decode_log(contents: Any, dbc_path: str | None) -> ReportData:
     setup = setup_from_sidecar(contents.sidecar)
     data = ReportData()
     data.period = 1.0 / setup.params.rate_hz
-    data.trajectory = setup.params.trajectory
+    data.trajectory = setup.params.trajectory if setup.source == "sidecar" else None
     data.source = setup.source
     data.dbc_path = str(codec.dbc_path)
     msgs = contents.messages
@@ -123,6 +122,14 @@ def decode_log(contents: Any, dbc_path: str | None) -> ReportData:
         payload = bytes(msg.data).hex(" ").upper()
         fid = f"0x{msg.arbitration_id:03X}"
         data.counts[name] += 1
+        status = item.reason if isinstance(item, Rejection) else "ok"
+        raw = codec.signal_values(msg)
+        if raw is not None:
+            message, sigs = raw
+            for sig, value, unit in sigs:
+                data.signals.append(
+                    (index, msg.timestamp, t, f"{message}.{sig}", message, sig, value, unit, status)
+                )
         if isinstance(item, Rejection):
             data.rejections.append((t, item.reason, msg.arbitration_id))
             data.frames.append(
@@ -133,12 +140,7 @@ def decode_log(contents: Any, dbc_path: str | None) -> ReportData:
             continue
         known += 1
         data.frames.append((index, msg.timestamp, t, fid, name, direction, "ok", "", payload))
-        values = dataclasses.asdict(item)
-        for sig, value in values.items():
-            if hasattr(value, "name"):  # enums: DriveUnit, ControllerState
-                value = value.name
-            data.signals.append((index, msg.timestamp, t, name, sig, value))
-        data.lost += int(values.get("lost", 0) or 0)
+        data.lost += int(getattr(item, "lost", 0) or 0)
         if isinstance(item, PositionFrame):
             p = data.position
             for key, v in (("t", t), ("x", item.x), ("y", item.y)):
@@ -186,16 +188,26 @@ def write_csvs(data: ReportData, out: Any) -> None:
         w.writerows(data.frames)
     with (out / "signals.csv").open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["index", "timestamp", "t", "message", "signal", "value"])
+        w.writerow(
+            ["index", "timestamp", "t", "name", "message", "signal", "value", "unit", "status"]
+        )
         w.writerows(data.signals)
 
 
 def tracking_errors(data: ReportData) -> tuple[Any, Any]:
-    """``(t, e)``: measured position minus reference, ``e`` of shape (n, 2) (m)."""
+    """``(t, e)``: measured position minus reference, ``e`` of shape (n, 2) (m).
+
+    Raises
+    ------
+    ValueError
+        The reference is unknown (``data.trajectory`` is None: no sidecar).
+    """
     import numpy as np
 
     from hilbridge.core.trajectory import make_trajectory
 
+    if data.trajectory is None:
+        raise ValueError("the reference path is unknown (no sidecar)")
     traj = make_trajectory(data.trajectory)
     t = np.asarray(data.position["t"], dtype=float)
     xy = np.column_stack([data.position["x"], data.position["y"]]) if len(t) else np.zeros((0, 2))
@@ -213,7 +225,8 @@ def summary_md(data: ReportData, contents: Any, files: list[str], t_ss: float) -
 
     side = contents.sidecar or {}
     run = side.get("run") or {}
-    t, e = tracking_errors(data)
+    if data.trajectory is not None:
+        t, e = tracking_errors(data)
 
     def mm(v: float) -> str:
         return f"{v * 1e3:.2f} mm" if math.isfinite(v) else "n/a"
@@ -239,18 +252,27 @@ def summary_md(data: ReportData, contents: Any, files: list[str], t_ss: float) -
         if dbc.get("sha256"):
             lines.append(f"- DBC `{data.dbc_path}`, sha256 {dbc['sha256'][:16]}... (matches)")
     else:
-        lines.append("- no sidecar (a log from another tool): default rate and reference path")
+        lines.append(
+            f"- no sidecar (a log from another tool): the time base assumes the default rate "
+            f"({1.0 / data.period:g} Hz); the reference path is unknown"
+        )
     span = data.timestamps[1] - data.timestamps[0]
     lines.append(
         f"- sensor time 0 .. {data.t_end:.2f} s ({len(data.position['t'])} positions); "
         f"recorded timestamps span {span:.2f} s"
     )
     lines += ["", "## Tracking (measured position against the reference)", ""]
-    lines.append(
-        f"- steady state (t >= {t_ss:g} s): rms {mm(rms_ss(t, e, t_ss))}, "
-        f"max {mm(max_ss(t, e, t_ss))}"
-    )
-    lines.append(f"- whole run: rms {mm(rms_ss(t, e, -math.inf))}")
+    if data.trajectory is None:
+        lines.append(
+            "- not computed: without the run's sidecar the reference path is unknown "
+            "(give the recording's sidecar with --sidecar)"
+        )
+    else:
+        lines.append(
+            f"- reference: {data.trajectory.kind} ({data.source}); steady state "
+            f"(t >= {t_ss:g} s): rms {mm(rms_ss(t, e, t_ss))}, max {mm(max_ss(t, e, t_ss))}"
+        )
+        lines.append(f"- whole run: rms {mm(rms_ss(t, e, -math.inf))}")
     if data.status["t"]:
         err = data.status["error"]
         lines.append(f"- controller's own error (ControllerStatus): last {mm(err[-1])}")

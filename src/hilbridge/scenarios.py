@@ -470,6 +470,7 @@ def _simulate(
             clock=clock,
             brake_on_exit=False,
             notifier=SystemdNotifier(None),
+            overrun_warnings=False,  # a simulated clock: no deadline to miss
         )
 
     controllers = [new_controller()]

@@ -133,6 +133,29 @@ def _python_can_names_an_interface() -> bool:
     return any(source.get("interface") for source in sources)
 
 
+def configured_bitrate() -> int | None:
+    """The bit rate python-can's configuration gives (``CAN_BITRATE``, config file), if any."""
+    for source in (can.util.load_environment_config(), can.util.load_file_config(), can.rc):
+        if source.get("bitrate"):
+            try:
+                return int(source["bitrate"])
+            except (TypeError, ValueError):
+                raise BusError(
+                    f"python-can's configured bitrate is not an integer: {source['bitrate']!r}"
+                ) from None
+    return None
+
+
+def _configured_by() -> str:
+    """Where python-can's configured interface comes from, for an error message."""
+    env = can.util.load_environment_config()
+    if env.get("interface"):
+        return f"CAN_INTERFACE={env['interface']}"
+    if can.rc.get("interface"):
+        return f"can.rc interface={can.rc['interface']!r}"
+    return "its config file: ~/.canrc, ~/.can or /etc/can.conf"
+
+
 def resolve_bus_kwargs(explicit: dict[str, Any] | None = None) -> dict[str, Any]:
     """Complete ``explicit`` bus options from python-can's config, then hilbridge's default.
 
@@ -155,8 +178,11 @@ def resolve_bus_kwargs(explicit: dict[str, Any] | None = None) -> dict[str, Any]
         try:
             configured = dict(can.util.load_config(config=dict(kwargs)))
         except can.CanInterfaceNotImplementedError as exc:
-            # a typo in CAN_INTERFACE or a config file must not pass unseen
-            log.warning("ignoring python-can's configuration (%s); using hilbridge's default", exc)
+            # a typo in CAN_INTERFACE or a config file is an error, not a run on another bus
+            raise BusError(
+                f"python-can's configuration ({_configured_by()}) names an interface python-can "
+                f"does not have: {exc} (fix it, or give -i/--interface)"
+            ) from exc
     if configured.get("interface"):
         # python-can's config names the interface: let can.Bus read it the same way
         return kwargs
@@ -182,9 +208,37 @@ def open_bus(**kwargs: Any) -> can.BusABC:
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         # python-can's own errors (e.g. "Unknown interface type") do not say which bus
         raise BusError(
-            f"cannot open CAN bus {describe(resolved)}: {exc}",
+            f"cannot open CAN bus {describe(resolved)}: {exc}{_hint(resolved, exc)}",
             getattr(exc, "error_code", None) if isinstance(exc, can.CanError) else None,
         ) from exc
+
+
+def _os_errno(exc: BaseException | None) -> int | None:
+    """The errno of ``exc`` or of the OSError it was raised from, if any."""
+    while exc is not None:
+        if isinstance(exc, OSError) and exc.errno is not None:
+            return exc.errno
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _hint(bus: dict[str, Any], exc: BaseException) -> str:
+    """What to do about a SocketCAN bus that does not open (appended to the error)."""
+    if bus.get("interface") != "socketcan":
+        return ""
+    code = _os_errno(exc)
+    if code == errno.EAFNOSUPPORT or not hasattr(socket, "AF_CAN"):
+        return (
+            "; this kernel has no SocketCAN (CAN_RAW): run it where the kernel has, e.g. in "
+            "the vcan VM: hil/with-vcan hilbridge ... (docs/vcan.md), or use -i virtual"
+        )
+    if code == errno.ENODEV:
+        channel = bus.get("channel", "")
+        return (
+            f"; no network interface {channel!r}: bring it up with "
+            f"hil/can-up {channel} (a vcan* name makes a virtual one)"
+        )
+    return ""
 
 
 def bus_from_args(args: argparse.Namespace) -> can.BusABC:

@@ -36,3 +36,23 @@ def test_command_fd_message_in_dbc_is_a_one_line_error(
     assert main(["busload", "--dbc", str(dbc)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "fd.dbc" in err[0] and "BigFd (ID 0x3E8)" in err[0], err
+
+
+def test_python_can_bus_options_and_the_overload_exit_status(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 13: busload takes python-can's -b (and its configured bit rate); a rate
+    the bus cannot carry is said and exits 1; an absurd rate is refused."""
+    assert main(["busload", "-b", "250000", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["bitrate"] == 250_000
+    monkeypatch.setenv("CAN_BITRATE", "125000")
+    assert main(["busload", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["bitrate"] == 125_000
+    assert main(["busload", "--rate", "2000"]) == 1
+    assert "overloaded" in capsys.readouterr().out
+    for rate in ("1e6", "nan", "0"):
+        with pytest.raises(SystemExit) as exc:
+            main(["busload", "--rate", rate])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert err.startswith("hilbridge busload: error: --rate: must be") and err.count("\n") == 1

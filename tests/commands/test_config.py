@@ -30,3 +30,12 @@ def test_config_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert "controller.observer.l_oo: unknown key; did you mean l_o?" in capsys.readouterr().err
     assert main(["config", "--show", str(good), "--set", "bus.channel=can0"]) == 0
     assert 'channel = "can0"' in capsys.readouterr().out
+
+
+def test_default_applies_set(capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 13: config --default --set bus.channel=can0 ignored the override."""
+    assert main(["config", "--default", "--set", "bus.channel=can0"]) == 0
+    out = capsys.readouterr().out
+    assert 'channel = "can0"' in out and out != default_toml()
+    assert main(["config", "--default", "--set", "bus.no_such=1"]) == 2
+    assert "bus.no_such" in capsys.readouterr().err

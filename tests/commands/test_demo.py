@@ -102,7 +102,10 @@ def test_demo_bad_config_is_a_clear_error(
 def test_bad_numeric_options_are_one_line_errors(
     argv: list[str], flag: str, channel: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    rc = main([*argv, "--out", str(tmp_path)] if argv[0] == "demo" else argv)
+    try:
+        rc = main([*argv, "--out", str(tmp_path)] if argv[0] == "demo" else argv)
+    except SystemExit as exc:  # checked by the option's type, at parse time (issue 13)
+        rc = exc.code
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"hilbridge {argv[0]}: error: {flag}"), err
@@ -129,3 +132,61 @@ def test_demo_unusable_out_dir_fails_before_the_run(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("hilbridge demo: error: --out"), err
     assert not (tmp_path / "run.asc").exists()  # nothing was run
+
+
+def test_demo_trajectory_is_named_and_out_must_be_a_directory(
+    channel: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 13: demo and controller take --trajectory; summary and plot title name it; a
+    file given as --out is said to be a file."""
+    argv = ["demo", "--duration", "0.5", "--no-plot", "-i", "virtual", "-c", channel]
+    assert main([*argv, "--trajectory", "figure_eight", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("hilbridge demo: figure_eight, smc controller")
+    assert "not measured: the run ended at t = 0.5 s" in out
+    assert main([*argv, "--trajectory", "circle", "--json", "--out", str(tmp_path)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["trajectory"] == "circle" and s["interrupted"] is False
+    a_file = tmp_path / "file"
+    a_file.write_text("")
+    assert main([*argv, "--out", str(a_file)]) == 2
+    assert (
+        capsys.readouterr().err
+        == f"hilbridge demo: error: --out {a_file}: is a file, not a directory\n"
+    )
+
+
+def test_an_interrupted_run_says_so() -> None:
+    from hilbridge.commands.demo import _text_summary
+
+    summary = {
+        "trajectory": "paper_circle",
+        "controller": "smc",
+        "noise": "none",
+        "mode": "realtime",
+        "bus": "virtual:x",
+        "ideal_drives": False,
+        "sim_s": 3.0,
+        "wall_s": 3.0,
+        "wall_per_sim": 1.0,
+        "t_ss": 10.0,
+        "rms_ss": None,
+        "max_ss": None,
+        "rms_meas_ss": None,
+        "frames_tx": 1,
+        "frames_rx": 1,
+        "rejected": 0,
+        "rejections": {},
+        "lost_frames": 0,
+        "watchdog_trips": 0,
+        "safe_stops": 0,
+        "controller_state": "TRACKING",
+        "latency_p50_ms": 0.1,
+        "latency_p99_ms": 0.2,
+        "overruns": 0,
+        "budget_ms": 5.0,
+        "bus_bitrate": 500_000,
+        "bus_load": 0.17,
+    }
+    assert "INTERRUPTED" not in _text_summary({**summary, "interrupted": False})
+    assert "INTERRUPTED (SIGINT/SIGTERM)" in _text_summary({**summary, "interrupted": True})

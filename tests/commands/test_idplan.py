@@ -36,6 +36,18 @@ def test_plans_have_no_overlap_and_a_load(
     if protocol == "odrive":
         assert ids["0x20D"] == "FL traction (ODrive node 16) Set_Input_Vel"
     assert ids["0x110"] == "DBC Position"
+    assert s["bitrate"] == 500_000 and s["load"] == s["load_500k"]  # bus.bitrate by default
+
+
+def test_the_bus_bit_rate_comes_from_b_or_the_config(capsys: pytest.CaptureFixture[str]) -> None:
+    """python-can's -b like every command working at a bit rate (issue 13)."""
+    rc, out, _ = _run(capsys, "idplan", "--json", "-b", "250000")
+    s = json.loads(out)
+    assert rc == 0 and s["bitrate"] == 250_000
+    assert s["load"] == pytest.approx(2 * s["load_500k"])
+    rc, out, _ = _run(capsys, "idplan", "--json", "--set", "bus.bitrate=1000000")
+    s = json.loads(out)
+    assert rc == 0 and s["bitrate"] == 1_000_000 and s["load"] == s["load_1M"]
 
 
 def test_load_figures_by_hand() -> None:

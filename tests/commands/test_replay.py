@@ -119,3 +119,40 @@ def test_replay_refuses_a_skip_that_is_not_positive(
         cli(["replay", str(path), "--skip", value, "--fast", "-q", "-i", "virtual", "-c", "r3"])
     assert exc.value.code == 2
     assert "--skip: must be > 0" in capsys.readouterr().err
+
+
+def test_replay_on_the_in_process_bus_warns(
+    tmp_path: Path, rx: can.BusABC, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 13: like the controller, replay says nothing outside this process sees it."""
+    path = tmp_path / "run.log"
+    write_log(path)
+    assert cli(["replay", str(path), "--fast", *BUS]) == 0
+    assert (
+        "hilbridge replay: warning: the virtual bus is in-process only" in capsys.readouterr().err
+    )
+    drain(rx)
+
+
+@pytest.mark.parametrize(
+    ("content", "helps"),
+    [(b"", False), (bytes((k * 89 + 7) % 256 for k in range(2048)), False), (None, True)],
+)
+def test_partial_is_suggested_only_where_it_helps(
+    tmp_path: Path,
+    rx: can.BusABC,
+    capsys: pytest.CaptureFixture[str],
+    content: bytes | None,
+    helps: bool,
+) -> None:
+    """Issue 13: --partial was suggested for an empty file and random bytes."""
+    path = tmp_path / "run.blf"
+    if content is None:  # a log cut in the middle: --partial keeps its first half
+        write_log(path)
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+    else:
+        path.write_bytes(content)
+    assert cli(["replay", str(path), "--fast", *BUS]) == 2
+    assert ("--partial" in capsys.readouterr().err) is helps
+    assert drain(rx) == []

@@ -31,14 +31,10 @@ def test_report_of_a_demo_log(demo_logs: Callable[[str], Path], tmp_path: Path) 
     assert {r["status"] for r in rows} == {"ok"}
     with (out / "signals.csv").open() as f:
         signals = list(csv.DictReader(f))
-    xs = [float(r["value"]) for r in signals if r["message"] == "Position" and r["signal"] == "x"]
+    xs = [float(r["value"]) for r in signals if r["name"] == "Position.X"]
     assert len(xs) == DEMO_TICKS
-    names = {(r["message"], r["signal"]) for r in signals}
-    for needed in [
-        ("WheelCmd_RR", "angle"),
-        ("DriveStatus_FL", "watchdog"),
-        ("ControllerStatus", "p3_hat"),
-    ]:
+    names = {r["name"] for r in signals}
+    for needed in ["WheelCmd_RR.Angle", "DriveStatus_FL.Watchdog", "ControllerStatus.P3Hat"]:
         assert needed in names
     summary = (out / "summary.md").read_text()
     assert "rms" in summary and f"| Position | {DEMO_TICKS} |" in summary
@@ -165,3 +161,85 @@ def test_report_tolerates_odd_sidecar_versions(tmp_path: Path) -> None:
     edit_sidecar(path, versions="unknown")
     assert cli(["report", str(path), "-o", str(tmp_path / "rep"), "--no-plots"]) == 0
     assert "hilbridge None" in (tmp_path / "rep" / "summary.md").read_text()
+
+
+def test_numbers_and_paths_are_checked(
+    demo_logs: Callable[[str], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 13: --t-ss nan ran ("t >= nan s"); a directory was "no such log file"."""
+    log = demo_logs(".blf")
+    for value in ("nan", "-1", "inf"):
+        with pytest.raises(SystemExit) as exc:
+            cli(["report", str(log), "--t-ss", value, "-o", str(tmp_path / "r")])
+        assert exc.value.code == 2
+        assert capsys.readouterr().err.startswith("hilbridge report: error: --t-ss: must be")
+    assert not (tmp_path / "r").exists()
+    assert cli(["report", str(tmp_path)]) == 2
+    assert f"{tmp_path}: is a directory, not a log file" in capsys.readouterr().err
+
+
+def test_signals_csv_joins_with_cantools_and_the_dbc(
+    demo_logs: Callable[[str], Path], tmp_path: Path
+) -> None:
+    """signals.csv: every signal of every frame, by the DBC's names, CRC and counter too,
+    with the values cantools decodes and the DBC's units (issue 13)."""
+    import cantools
+
+    log = demo_logs(".blf")
+    out = tmp_path / "rep"
+    assert cli(["report", str(log), "-o", str(out), "--no-plots"]) == 0
+    with (out / "signals.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    with (out / "frames.csv").open() as f:
+        frames = {int(r["index"]): r for r in csv.DictReader(f)}
+    db = cantools.database.load_file(str(default_dbc_path()))
+    expected: dict[tuple[int, str], tuple[float, str]] = {}
+    for index, msg in enumerate(read_log(log).messages):
+        if index not in frames:
+            continue  # a frame seen twice (sent and received) is reported once
+        m = db.get_message_by_frame_id(msg.arbitration_id)
+        values = m.decode(bytes(msg.data), decode_choices=False)
+        for sig in m.signals:
+            expected[(index, f"{m.name}.{sig.name}")] = (float(values[sig.name]), sig.unit or "")
+    got = {(int(r["index"]), r["name"]): (float(r["value"]), r["unit"]) for r in rows}
+    assert got == expected
+    assert {r["name"] for r in rows} >= {"Position.CRC", "Position.Counter", "WheelCmd_FL.CRC"}
+    assert all(r["name"] == f"{r['message']}.{r['signal']}" for r in rows)
+    assert {r["status"] for r in rows} == {"ok"}
+
+
+def test_another_runs_sidecar_is_refused_unless_forced(
+    demo_logs: Callable[[str], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 13: a sidecar from another run gave an rms of metres and exit 0."""
+    from logs_fixtures import record_demo
+
+    log = demo_logs(".blf")
+    other = tmp_path / "other.blf"
+    record_demo(other, "--noise", "fast")  # same length and IDs, other frames
+    side = str(other) + ".json"
+    out = tmp_path / "rep"
+    capsys.readouterr()
+    assert cli(["report", str(log), "--sidecar", side, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"not the sidecar of {log}" in err and "SHA-256 differs" in err and "--force" in err
+    assert not out.exists()
+    assert (
+        cli(["report", str(log), "--sidecar", side, "-o", str(out), "--force", "--no-plots"]) == 0
+    )
+    assert "warning" in capsys.readouterr().err
+    # its own sidecar is the right one
+    assert cli(["report", str(log), "-o", str(tmp_path / "own"), "--no-plots"]) == 0
+
+
+def test_without_a_sidecar_no_tracking_error_is_made_up(
+    demo_logs: Callable[[str], Path], tmp_path: Path
+) -> None:
+    """Issue 13: a converted log without a sidecar was measured against the default path."""
+    log = tmp_path / "converted.asc"
+    log.write_bytes(demo_logs(".asc").read_bytes())
+    out = tmp_path / "rep"
+    assert cli(["report", str(log), "-o", str(out)]) == 0
+    summary = (out / "summary.md").read_text()
+    assert "reference path is unknown" in summary and "rms" not in summary.split("## Frames")[0]
+    assert not (out / "errors.png").exists()

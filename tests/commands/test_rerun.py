@@ -304,3 +304,20 @@ def test_capture_without_sidecar_reruns_with_the_original_sidecar(
     assert out["positions"] == DEMO_TICKS
     rc, out = run_json(capsys, str(capture), "--sidecar", str(tmp_path / "missing.json"))
     assert rc == 2
+
+
+def test_another_runs_sidecar_is_refused_unless_forced(
+    demo_logs: Callable[[str], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from logs_fixtures import record_demo
+
+    log = demo_logs(".blf")
+    other = tmp_path / "other.blf"
+    record_demo(other, "--controller", "pid")
+    side = str(other) + ".json"
+    capsys.readouterr()
+    assert cli(["rerun", str(log), "--sidecar", side]) == 2
+    err = capsys.readouterr().err
+    assert "not the sidecar of" in err and "--force" in err  # (pid: even the frame count)
+    # forced: the re-run goes ahead and shows the mismatches (pid against a smc log)
+    assert cli(["rerun", str(log), "--sidecar", side, "--force"]) == 1

@@ -18,3 +18,11 @@ def test_robot_command_runs_for_duration(channel: str, capsys: pytest.CaptureFix
     assert out["node"] == "robot" and out["periods"] == 31
     assert out["commands_rx"] == 0 and out["watchdog_trips"] == 0
     assert "deadline_p99_ms" in out
+
+
+def test_robot_on_the_in_process_bus_warns(capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 13: as the controller does, the robot says nothing outside can reach it."""
+    argv = ["robot", "-i", "virtual", "-c", "robot-warn-test", "--realtime", "--duration", "0.05"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "hilbridge robot: warning: the virtual bus is in-process only" in err

@@ -72,3 +72,63 @@ def test_sim_unwritable_outputs_are_one_line_errors(
     a_file.write_text("x")
     assert main(["sim", "--duration", "1", "--paper-figures", str(a_file)]) == 2
     assert capsys.readouterr().err.startswith("hilbridge sim: error: --paper-figures ")
+
+
+def test_sim_takes_config_and_set_and_its_flags_override_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 13: sim took neither --config nor --set; one TOML file sets every parameter."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[controller]\ncontroller = "pid"\nrate_hz = 50.0\n[noise]\nkind = "slow"\n')
+    assert main(["sim", "--config", str(cfg), "--duration", "2", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert (m["controller"], m["rate_hz"], m["noise"]) == ("pid", 50.0, "slow")
+    argv = ["sim", "--config", str(cfg), "--set", "controller.trajectory.kind=figure_eight"]
+    assert main([*argv, "--controller", "dfl", "--duration", "2", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert (m["controller"], m["rate_hz"], m["trajectory"]) == ("dfl", 50.0, "figure_eight")
+    assert main(["sim", "--set", "controller.no_such=1", "--duration", "1"]) == 2
+    assert "controller.no_such" in capsys.readouterr().err
+
+
+def test_sim_says_why_the_steady_state_figures_are_missing(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["sim", "--duration", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "nan" not in out and "n/a" not in out
+    assert "not measured: the run ended at t = 5 s, the steady-state window starts at 10 s" in out
+
+
+def test_sim_refuses_an_unknown_plot_format_before_running(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def must_not_run(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the simulation ran")
+
+    monkeypatch.setattr("hilbridge.core.simulate.simulate", must_not_run)
+    assert main(["sim", "--plot", "p.xyz"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and "unknown image format 'xyz'" in cap.err and "png" in cap.err
+
+
+@pytest.mark.parametrize(("tty", "quiet"), [(False, False), (True, True), (True, False)])
+def test_progress_and_wrote_lines_only_on_a_terminal(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    tty: bool,
+    quiet: bool,
+) -> None:
+    """Issue 13: progress and "wrote N figures" went to a pipe too."""
+    import sys
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: tty)
+    argv = ["sim", "--paper-figures", str(tmp_path / "f"), "--duration", "0.2"]
+    assert main([*argv, "-q"] if quiet else argv) == 0
+    err = capsys.readouterr().err
+    shown = tty and not quiet
+    assert ("wrote 10 figures and summary.md" in err) is shown
+    assert ("sim smc/none: " in err) is shown
+    if not shown:
+        assert err == ""

@@ -78,7 +78,6 @@ def _one_error_line_after_info(capsys: pytest.CaptureFixture[str]) -> str:
         ),
         (["--workers", "0"], "--workers: expected 1..1024, got 0"),
         (["--out", "r.txt"], "--out: must end in .parquet or .csv"),
-        (["--connect-timeout", "0"], "--connect-timeout: expected a number > 0"),
     ],
 )
 def test_bad_options(
@@ -87,6 +86,21 @@ def test_bad_options(
     spec = tiny_spec(tmp_path)
     assert main(["sweep", str(spec), *argv]) == 2
     assert needle in _one_error_line(capsys)
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan"])
+def test_bad_connect_timeout_is_refused_by_its_parser(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], value: str
+) -> None:
+    """A number option is checked by its parser (issue 13: one rule for every command)."""
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", str(tiny_spec(tmp_path)), "--connect-timeout", value])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert (
+        err.startswith("hilbridge sweep: error: --connect-timeout: must be")
+        and err.count("\n") == 1
+    )
 
 
 def test_missing_spec(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -103,6 +117,20 @@ def test_dry_run_counts_and_runs_nothing(
     assert "4 runs (sim, 4 s each), 0 already in" in cap.err and "4 to run" in cap.err
     assert len(cap.out.splitlines()) == 4
     assert not load_spec(spec).output.exists()
+
+
+def test_config_and_set_change_the_base_configuration(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Like every command that runs the controller (issue 13): --config / --set."""
+    spec = tiny_spec(tmp_path)
+    assert main(["sweep", str(spec), "--dry-run"]) == 0
+    plain = capsys.readouterr().out.splitlines()
+    assert main(["sweep", str(spec), "--dry-run", "--set", "controller.smc.k1=2.5"]) == 0
+    changed = capsys.readouterr().out.splitlines()
+    assert len(changed) == len(plain) == 4 and not set(changed) & set(plain)  # other rows
+    assert main(["sweep", str(spec), "--dry-run", "--set", "controller.no_such=1"]) == 2
+    assert "controller.no_such" in _one_error_line(capsys)
 
 
 def test_local_run_resume_csv_and_report(

@@ -323,3 +323,19 @@ def test_status_and_heartbeat_periods_come_from_the_dbc(
     assert (r._status_every, r._hb_every) == (2, 20)
     c50 = ControllerNode(make_bus(), ControllerParams(rate_hz=50.0), codec=Codec())
     assert (c50._status_every, c50._hb_every) == (2, 5)  # the DBC's 100 ms at 50 Hz
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_overrun_warnings_only_where_there_are_deadlines(
+    make_bus: Callable[[], can.BusABC], caplog: pytest.LogCaptureFixture, lockstep: bool
+) -> None:
+    """Issue 13: "overrun: tick took 65 ms, budget 5 ms" was printed in lockstep, which has
+    no deadlines. Overruns are still counted there (the summary shows them)."""
+    node = ControllerNode(make_bus(), ControllerParams(), lockstep=lockstep, budget=1e-9)
+    sender = Codec()
+    with caplog.at_level("WARNING"):
+        for k in range(3):
+            node.handle(sender.encode(PositionFrame(3.0 + 0.01 * k, 1.0)).message, t_rx=k * PERIOD)
+    warned = [r for r in caplog.records if r.getMessage().startswith("overrun:")]
+    assert node.stats.overruns == 3
+    assert bool(warned) is not lockstep

@@ -345,6 +345,31 @@ class DbcCodec:
         spec = self.specs.get(arbitration_id)
         return spec.name if spec is not None else None
 
+    def signal_values(self, msg: can.Message) -> tuple[str, list[tuple[str, Any, str]]] | None:
+        """Every DBC signal of ``msg`` as the DBC names it: ``(message, [(signal, value,
+        unit), ...])`` in the DBC's signal order, CRC and counter included.
+
+        For exports that must join with cantools and the DBC (``report``'s signals.csv):
+        scaled physical values, choices as numbers, no range, CRC or counter check and no
+        change to the E2E receive state (so it may be called beside :meth:`decode_values`).
+
+        Returns
+        -------
+        tuple or None
+            None for an error, remote or FD frame, an ID not in the DBC (standard IDs) or a
+            payload whose length is not the message's.
+        """
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or msg.is_extended_id:
+            return None
+        spec = self.specs.get(msg.arbitration_id)
+        if spec is None:
+            return None
+        data = bytes(msg.data) if msg.data is not None else b""
+        if len(data) != spec.length:
+            return None
+        values: Any = spec.db_msg.decode(data, decode_choices=False, scaling=True)  # a dict
+        return spec.name, [(s.name, values[s.name], s.unit or "") for s in spec.db_msg.signals]
+
     def reset_counters(self) -> None:
         """Forget the E2E TX/RX counter history (e.g. after a node restart)."""
         self._tx.reset()

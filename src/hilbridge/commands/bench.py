@@ -11,6 +11,8 @@ from hilbridge.errors import CheckFailedError, CommandError
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``hilbridge bench``."""
+    from hilbridge.config import add_config_arguments
+
     parser = subparsers.add_parser(
         "bench",
         help="benchmark the controller tick against the floor of its library work",
@@ -55,9 +57,7 @@ def add_subparser(subparsers: Any) -> None:
         help="start-up/memory as if PKG were not installed (e.g. asammdf: python-can[mf4] "
         "of the dev extra, imported by `import can`); repeatable",
     )
-    parser.add_argument(
-        "--config", metavar="FILE", default=None, help="TOML configuration to benchmark"
-    )
+    add_config_arguments(parser)
     parser.add_argument(
         "--apply-timing",
         action="store_true",
@@ -69,29 +69,26 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark; returns 0, or 1 with --check when a target is missed."""
-    import subprocess
+    import tempfile
+    from pathlib import Path
 
-    from hilbridge.bench import format_report, measure_breakdown, run_bench
+    from hilbridge.bench import format_report, measure_breakdown
     from hilbridge.commands.controller import apply_timing
-    from hilbridge.config import load_config
+    from hilbridge.config import config_from_args, default_toml
 
     if args.samples < 1 or args.warmup < 0 or args.startup_runs < 0:
         raise CommandError("--samples must be >= 1, --warmup and --startup-runs >= 0")
-    config = load_config(args.config)
+    for name in args.without:
+        if not _installed(name):
+            raise CommandError(f"--without {name}: no such package is installed here")
+    config = config_from_args(args)
     applied = apply_timing(config.timing) if args.apply_timing else []
-    try:
-        result = run_bench(
-            config,
-            config_path=args.config,
-            samples=args.samples,
-            warmup=args.warmup,
-            startup_runs=args.startup_runs,
-            profile=args.profile,
-            importtime=args.importtime,
-            without=args.without,
-        )
-    except (RuntimeError, subprocess.TimeoutExpired) as exc:  # the start-up child failed
-        raise CheckFailedError(str(exc).strip().splitlines()[-1]) from exc
+    with tempfile.TemporaryDirectory(prefix="hilbridge-bench-") as tmp:
+        config_path = args.config
+        if args.config_set:  # the start-up children read a file: the effective configuration
+            config_path = str(Path(tmp) / "bench.toml")
+            Path(config_path).write_text(default_toml(config), encoding="utf-8")
+        result = _run(args, config, config_path)
     result["timing_applied"] = applied
     if args.breakdown:
         result.update(measure_breakdown(config, samples=min(args.samples, 5_000)))
@@ -105,3 +102,33 @@ def run(args: argparse.Namespace) -> int:
                 text = ", ".join(f"{k} {v:.1f}" for k, v in phases.items())
                 print(f"  {kind} phases (mean µs, instrumented): {text}")
     return 1 if args.check and not result["ok"] else 0
+
+
+def _installed(name: str) -> bool:
+    """True when top-level package ``name`` can be imported here."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # e.g. "a..b", "pkg.sub" of a missing pkg
+        return False
+
+
+def _run(args: argparse.Namespace, config: Any, config_path: str | None) -> dict[str, Any]:
+    import subprocess
+
+    from hilbridge.bench import run_bench
+
+    try:
+        return run_bench(
+            config,
+            config_path=config_path,
+            samples=args.samples,
+            warmup=args.warmup,
+            startup_runs=args.startup_runs,
+            profile=args.profile,
+            importtime=args.importtime,
+            without=args.without,
+        )
+    except (RuntimeError, subprocess.TimeoutExpired) as exc:  # the start-up child failed
+        raise CheckFailedError(str(exc).strip().splitlines()[-1]) from exc

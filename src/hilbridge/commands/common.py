@@ -13,8 +13,10 @@ bus (SocketCAN vcan0 / can0, where ``candump`` is watching).
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
+import re
 import signal
 import sys
 import threading
@@ -34,6 +36,144 @@ CONTROLLERS = ("smc", "dfl", "pid")
 NOISES = ("none", "slow", "fast")
 
 
+# --------------------------------------------------------------------------- help texts
+
+
+_ROLE = re.compile(r":[a-z]+:`(~?)([^`]+)`")
+
+
+def plain_text(doc: str | None) -> str:
+    """A docstring as plain text for ``--help``: reST roles and literals unwrapped.
+
+    ``:class:`~hilbridge.logs.LogError``` becomes ``LogError`` (``~``: the last name),
+    ````x```` becomes ``x``, a line ending in ``::`` ends in ``:``; line breaks are kept
+    (the command parsers' formatter shows descriptions as written).
+    """
+    text = inspect.cleandoc(doc or "")
+    text = _ROLE.sub(lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1) else m.group(2), text)
+    text = text.replace("``", "")
+    return re.sub(r"::$", ":", text, flags=re.MULTILINE)
+
+
+# --------------------------------------------------------------------------- option values
+
+#: Reference paths (``controller.trajectory.kind``), as ``--trajectory`` takes them.
+TRAJECTORIES = ("paper_circle", "circle", "figure_eight", "straight_turn")
+
+
+def number(
+    lo: float | None = None,
+    *,
+    above: bool = False,
+    hi: float | None = None,
+    integer: bool = False,
+    inf: bool = False,
+    unit: str = "",
+) -> Any:
+    """An argparse ``type``: a number ``>= lo`` (``> lo`` with ``above``), ``<= hi``.
+
+    NaN is refused always, infinity unless ``inf``; the message says the range, and
+    argparse names the option (``argument --duration: must be > 0 s, got -1``), exit 2.
+    """
+    suffix = f" {unit}" if unit else ""
+
+    def parse(text: str) -> float:
+        try:
+            value: float = int(text) if integer else float(text)
+        except ValueError:
+            kind = "an integer" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"not {kind}: {text!r}") from None
+        if math.isnan(value) or (math.isinf(value) and not inf):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+        if lo is not None and (value <= lo if above else value < lo):
+            raise argparse.ArgumentTypeError(
+                f"must be {'>' if above else '>='} {lo:g}{suffix}, got {text}"
+            )
+        if hi is not None and value > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi:g}{suffix}, got {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def add_quiet_argument(p: argparse.ArgumentParser) -> None:
+    """``-q/--quiet``: no progress and no "wrote ..." lines (see :func:`progress_wanted`)."""
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress or 'wrote ...' lines on stderr (they appear only on a terminal)",
+    )
+
+
+def progress_wanted(args: argparse.Namespace) -> bool:
+    """Progress and "wrote N figures" lines go to stderr only on a terminal, never with
+    ``--quiet`` or ``--json``: a script or a pipe gets the results alone."""
+    quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
+    return not quiet and sys.stderr.isatty()
+
+
+def note(args: argparse.Namespace, message: str) -> None:
+    """An informational line on stderr ("wrote 10 figures ...") where progress is wanted."""
+    if progress_wanted(args):
+        print(message, file=sys.stderr)
+
+
+def read_log_arg(args: argparse.Namespace, verb: str) -> Any:
+    """``read_log(args.log, partial=args.partial)`` for ``replay``, ``rerun`` and ``report``.
+
+    A log that cannot be read is a :class:`CommandError`; it suggests ``--partial`` ("to
+    ``verb`` the frames before the break") only where that keeps frames, not for an empty
+    file, random bytes, a format whose reader is not installed or a bad sidecar.
+    """
+    from hilbridge.logs import LogError, read_log
+
+    try:
+        return read_log(args.log, partial=args.partial)
+    except LogError as exc:
+        hint = f" (--partial: {verb} the frames before the break)" if exc.partial_helps else ""
+        raise CommandError(str(exc) + hint) from exc
+
+
+def check_sidecar_arg(
+    command: str, args: argparse.Namespace, contents: Any, sidecar: dict[str, Any] | None
+) -> None:
+    """Refuse a ``sidecar`` that is not the one of the log ``contents`` unless ``--force``.
+
+    A refused sidecar under ``--force``, and a sidecar whose log changed after the
+    recording, give a warning instead (see :func:`hilbridge.logs.check_sidecar`).
+
+    Raises
+    ------
+    CommandError
+        Naming the sidecar, the log and the reason.
+    """
+    from hilbridge.logs import check_sidecar, sidecar_path
+
+    check = check_sidecar(contents, sidecar)
+    side = getattr(args, "sidecar", None) or sidecar_path(contents.path)
+    if check.refused is not None:
+        if not args.force:
+            raise CommandError(
+                f"{side}: not the sidecar of {contents.path}: {check.refused} (--force: use it)"
+            )
+        warn(command, f"{side}: {check.refused}; used as --force says")
+    if check.warning is not None:
+        warn(command, f"{side}: {check.warning}")
+
+
+def steady_state_text(t_end: float, t_ss: float, figures: str) -> str:
+    """``figures`` of the steady-state window ``t >= t_ss``, or why there are none: a run
+    that ended at ``t_end < t_ss`` has no sample in the window (the figures would be NaN)."""
+    if t_end < t_ss:
+        return (
+            f"not measured: the run ended at t = {t_end:g} s, the steady-state window starts "
+            f"at {t_ss:g} s (run longer than {t_ss:g} s, e.g. --duration {max(30, 3 * t_ss):g})"
+        )
+    return figures
+
+
 # --------------------------------------------------------------------------- shared options
 
 
@@ -45,7 +185,7 @@ def add_common_arguments(p: argparse.ArgumentParser, *, node: str) -> None:
     g = p.add_argument_group("run")
     g.add_argument(
         "--duration",
-        type=float,
+        type=number(0, above=True, unit="s"),
         default=None,
         metavar="S",
         help="run length (s): simulated time in lockstep, wall time in real time"
@@ -80,6 +220,12 @@ def add_common_arguments(p: argparse.ArgumentParser, *, node: str) -> None:
         default=None,
         help="record all traffic (format by suffix: .blf .asc .log .trc .csv) + FILE.json",
     )
+    g.add_argument(
+        "--trajectory",
+        choices=TRAJECTORIES,
+        default=None,
+        help="reference path (default paper_circle, or controller.trajectory.kind of --config)",
+    )
     if node in ("demo", "controller"):
         g.add_argument(
             "--controller",
@@ -89,15 +235,31 @@ def add_common_arguments(p: argparse.ArgumentParser, *, node: str) -> None:
         )
         g.add_argument(
             "--budget-ms",
-            type=float,
+            type=number(0, above=True, unit="ms"),
             default=None,
             metavar="MS",
             help="tick latency budget for overrun counting (default: half a sensor period)",
         )
     if node in ("demo", "robot"):
-        g.add_argument("--noise", choices=NOISES, default=None, help="sensor noise case")
-        g.add_argument("--sigma", type=float, default=None, metavar="M", help="Gaussian noise (m)")
-        g.add_argument("--seed", type=int, default=None, help="seed of the Gaussian noise")
+        g.add_argument(
+            "--noise",
+            choices=NOISES,
+            default=None,
+            help="sensor noise case (default none, or noise.kind of --config)",
+        )
+        g.add_argument(
+            "--sigma",
+            type=number(0, unit="m"),
+            default=None,
+            metavar="M",
+            help="standard deviation of Gaussian sensor noise (m; default 0, or noise.sigma)",
+        )
+        g.add_argument(
+            "--seed",
+            type=int,
+            default=None,
+            help="seed of the Gaussian noise (default 0, or noise.seed)",
+        )
         g.add_argument(
             "--ideal-drives",
             action="store_true",
@@ -115,6 +277,7 @@ def load_run_config(args: argparse.Namespace) -> Config:
     dotted: dict[str, object] = {}
     for flag, key in (
         ("controller", "controller.controller"),
+        ("trajectory", "controller.trajectory.kind"),
         ("noise", "noise.kind"),
         ("sigma", "noise.sigma"),
         ("seed", "noise.seed"),
@@ -284,11 +447,23 @@ def print_json(obj: Any, *, indent: int | None = None) -> None:
 
 def print_summary(args: argparse.Namespace, summary: dict[str, Any], text: str) -> None:
     """A node command's summary: one JSON object on stdout with ``--json``, else ``text``
-    on stderr."""
+    on stderr, which says so when a signal (SIGINT/SIGTERM) ended the run."""
     if args.json:
         print_json(summary)
     else:
+        if summary.get("interrupted"):
+            text += "; interrupted (SIGINT/SIGTERM)"
         print(text, file=sys.stderr)
+
+
+def warn_in_process(command: str, bus: dict[str, Any], what: str) -> None:
+    """Warn that python-can's ``virtual`` bus reaches nothing outside this process."""
+    if bus.get("interface") == "virtual":
+        warn(
+            command,
+            f"the virtual bus is in-process only; nothing outside this process can reach "
+            f"{what} (use `hilbridge demo`, or -i socketcan)",
+        )
 
 
 def warn(command: str, message: str) -> None:

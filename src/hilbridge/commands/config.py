@@ -33,7 +33,7 @@ def add_subparser(subparsers: Any) -> None:
         action="append",
         default=[],
         dest="config_set",
-        help="override one setting (with --check/--show), e.g. --set bus.channel=can0",
+        help="override one setting, e.g. --set bus.channel=can0 (repeatable)",
     )
     parser.set_defaults(func=run)
 
@@ -42,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
     """Run ``hilbridge config``; 0 ok; ``--check`` of an invalid file: 1, ``--show``: 2."""
     from hilbridge.config import ConfigError, config_from_args, default_toml
 
-    if args.default:
-        sys.stdout.write(default_toml())
+    if args.default:  # with --set: the defaults with those overrides applied
+        config = config_from_args(argparse.Namespace(config=None, config_set=args.config_set))
+        sys.stdout.write(default_toml(config))
         return 0
     path = args.check or args.show
     try:

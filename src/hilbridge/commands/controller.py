@@ -42,7 +42,7 @@ def add_subparser(subparsers: Any) -> None:
     common.add_common_arguments(p, node="controller")
     p.add_argument(
         "--lockstep-timeout",
-        type=float,
+        type=common.number(0, above=True, unit="s"),
         default=0.5,
         metavar="S",
         help="lockstep: wall time without a position frame after which the sensor counts as "
@@ -62,12 +62,7 @@ def run(args: argparse.Namespace) -> int:
     common.check_options(args)
     kwargs = common.bus_kwargs(args, config)
     mode = common.timing_mode(args, config, kwargs)
-    if kwargs.get("interface") == "virtual":
-        common.warn(
-            "controller",
-            "the virtual bus is in-process only; nothing outside this process can reach the "
-            "controller (use `hilbridge demo`, or -i socketcan)",
-        )
+    common.warn_in_process("controller", kwargs, "the controller")
     applied = apply_timing(config.timing)
     stop = threading.Event()
     interrupted = common.install_stop_handlers(stop)
@@ -90,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         {
             "mode": mode,
             "bus": describe(kwargs),
+            "trajectory": config.controller.trajectory.kind,
             "startup_s": startup,
             "timing_applied": applied,
             "interrupted": interrupted.is_set(),
@@ -99,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     common.print_summary(
         args,
         summary,
-        f"controller: {summary['ticks']} ticks, state {summary['state']}, "
+        f"controller ({summary['trajectory']}, {config.controller.controller}): "
+        f"{summary['ticks']} ticks, state {summary['state']}, "
         f"{summary['frames_rx']} frames in / {summary['frames_tx']} out, "
         f"{summary['rejected']} rejected, latency p99 {summary['latency_p99_ms']:.3f} ms, "
         f"{summary['overruns']} overruns",

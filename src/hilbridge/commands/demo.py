@@ -21,12 +21,15 @@ from typing import Any
 
 from hilbridge.commands.common import (
     add_common_arguments,
+    add_quiet_argument,
     bus_kwargs,
     check_options,
     install_stop_handlers,
     load_run_config,
     open_run_log,
     print_json,
+    progress_wanted,
+    steady_state_text,
     timing_mode,
     warn,
 )
@@ -53,6 +56,7 @@ def add_subparser(subparsers: Any) -> None:
         help="directory for run.blf (+ .json sidecar) and run.png (default ./hilbridge-out)",
     )
     p.add_argument("--no-plot", action="store_true", help="skip the PNG (and matplotlib)")
+    add_quiet_argument(p)
     p.set_defaults(func=run)
 
 
@@ -61,12 +65,17 @@ def _text_summary(s: dict[str, Any]) -> str:
         return "n/a" if v is None or not math.isfinite(v) else f"{v * 1e3:.2f} mm"
 
     rej = s["rejections"]
+    steady = steady_state_text(
+        s["sim_s"],
+        s["t_ss"],
+        f"rms {mm(s['rms_ss'])}, max {mm(s['max_ss'])}; measured rms {mm(s['rms_meas_ss'])}",
+    )
     lines = [
-        f"hilbridge demo: {s['controller']} controller, noise {s['noise']}, {s['mode']}, "
-        f"bus {s['bus']}, {'ideal' if s['ideal_drives'] else 'modelled'} drives",
-        f"  simulated {s['sim_s']:.2f} s in {s['wall_s']:.2f} s wall (x{s['wall_per_sim']:.3f})",
-        f"  tracking error (true, t >= 10 s): rms {mm(s['rms_ss'])}, max {mm(s['max_ss'])}; "
-        f"measured rms {mm(s['rms_meas_ss'])}",
+        f"hilbridge demo: {s['trajectory']}, {s['controller']} controller, noise {s['noise']}, "
+        f"{s['mode']}, bus {s['bus']}, {'ideal' if s['ideal_drives'] else 'modelled'} drives",
+        f"  simulated {s['sim_s']:.2f} s in {s['wall_s']:.2f} s wall (x{s['wall_per_sim']:.3f})"
+        + ("; INTERRUPTED (SIGINT/SIGTERM) before the end" if s.get("interrupted") else ""),
+        f"  tracking error (true, t >= {s['t_ss']:g} s): {steady}",
         f"  frames: {s['frames_tx']} sent, {s['frames_rx']} received, {s['rejected']} rejected"
         + (f" {rej}" if s["rejected"] else "")
         + f", {s['lost_frames']} lost",
@@ -113,7 +122,9 @@ def run(args: argparse.Namespace) -> int:
     )
     out = Path(args.out)
     log_path = args.log if args.log else str(out / "run.blf")
-    if not args.no_plot:
+    if not args.no_plot or not args.log:
+        if out.exists() and not out.is_dir():
+            raise CommandError(f"--out {out}: is a file, not a directory")
         try:  # before the run, whose results a failing plot directory must not cost
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -138,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
 
     bar = None
     on_period = None
-    if sys.stderr.isatty() and not args.json:
+    if progress_wanted(args):
         from tqdm import tqdm
 
         n = math.floor(duration * config.controller.rate_hz + 1e-9) + 1
@@ -159,6 +170,9 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     summary = result.summary
+    summary["trajectory"] = config.controller.trajectory.kind
+    summary["t_ss"] = cfg.t_ss
+    summary["interrupted"] = interrupted.is_set()
     status = 0
     try:
         run_log.close()
@@ -178,8 +192,6 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             warn("demo", f"--out {out}: cannot write the plot: {exc}")
             status = 1
-    if interrupted.is_set():
-        summary["interrupted"] = True
     if args.json:
         print_json(summary)
     else:

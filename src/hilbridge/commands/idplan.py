@@ -11,6 +11,7 @@ from hilbridge.errors import CheckFailedError
 def add_subparser(subparsers: Any) -> None:
     """Register ``idplan``."""
     from hilbridge.config import add_config_arguments
+    from hilbridge.transport import add_bus_arguments
 
     parser = subparsers.add_parser(
         "idplan",
@@ -19,7 +20,8 @@ def add_subparser(subparsers: Any) -> None:
             "Lists every CAN ID of the plan with its user: the DBC's frames, each CANopen "
             "node's predefined connection set (EMCY, PDOs, SDO, heartbeat) or each ODrive "
             "axis's 32-ID block. Refuses (exit 1) any ID with two users, naming both. Prints "
-            "the worst-case bus load of the whole plan at 500 kbit/s and 1 Mbit/s."
+            "the worst-case bus load of the whole plan at the bus's bit rate (-b, else bus.bitrate "
+            "of --config) and at 500 kbit/s and 1 Mbit/s."
         ),
     )
     parser.add_argument(
@@ -31,6 +33,7 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--ids", action="store_true", help="list every ID and its user")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_config_arguments(parser)
+    add_bus_arguments(parser)  # -b: the bus's bit rate (default: bus.bitrate of --config)
     parser.set_defaults(func=run)
 
 
@@ -54,8 +57,13 @@ def run(args: argparse.Namespace) -> int:
         raise CheckFailedError(str(exc)) from exc
     rate = config.controller.rate_hz
     msgs = plan_messages(drives, codec, rate)
-    loads = {bps: bus_load(msgs, bitrate=bps, rate_hz=rate) for bps in (500_000, 1_000_000)}
+    bitrate = int(getattr(args, "bitrate", None) or config.bus.bitrate)
+    loads = {
+        bps: bus_load(msgs, bitrate=bps, rate_hz=rate) for bps in {500_000, 1_000_000, bitrate}
+    }
     out: dict[str, Any] = {
+        "bitrate": bitrate,
+        "load": loads[bitrate].load,
         "protocol": drives.protocol,
         "ids_used": len(owner),
         "rate_hz": rate,
@@ -78,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
         f"{out['bits_per_s']:.0f} bit/s worst case"
     )
     print(
-        f"bus load: {100 * out['load_500k']:.1f} % at 500 kbit/s, "
+        f"bus load: {100 * out['load']:.1f} % at this bus's {bitrate} bit/s; "
+        f"{100 * out['load_500k']:.1f} % at 500 kbit/s, "
         f"{100 * out['load_1M']:.1f} % at 1 Mbit/s (worst-case bit stuffing, Davis et al. 2007)"
     )
     return 0

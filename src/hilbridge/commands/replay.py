@@ -11,7 +11,14 @@ import argparse
 import sys
 from typing import Any
 
-from hilbridge.commands.common import warn
+from hilbridge.commands.common import (
+    add_quiet_argument,
+    plain_text,
+    progress_wanted,
+    read_log_arg,
+    warn,
+    warn_in_process,
+)
 from hilbridge.errors import CommandError
 
 
@@ -68,8 +75,7 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "replay",
         help="play a CAN log onto a bus (real time by default)",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=plain_text(__doc__),
     )
     p.add_argument("log", metavar="LOG", help="log file (.blf, .asc, .log, ...)")
     timing = p.add_mutually_exclusive_group()
@@ -102,7 +108,7 @@ def add_subparser(subparsers: Any) -> None:
         action="store_true",
         help="play the readable part of a truncated/corrupt log instead of refusing it",
     )
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_quiet_argument(p)
     transport.add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -112,15 +118,8 @@ def run(args: argparse.Namespace) -> int:
     import can
 
     from hilbridge import transport
-    from hilbridge.logs import LogError, read_log
 
-    try:
-        contents = read_log(args.log, partial=args.partial)
-    except LogError as exc:
-        hint = ""
-        if exc.where and not exc.where.startswith("byte offset 0"):
-            hint = " (--partial: play the frames before the break)"
-        raise CommandError(str(exc) + hint) from exc
+    contents = read_log_arg(args, "play")
     if contents.problem and not contents.complete:
         warn("replay", contents.problem)
 
@@ -142,8 +141,11 @@ def run(args: argparse.Namespace) -> int:
     sync = can.MessageSync(selected, timestamps=not args.fast, gap=0.0, skip=args.skip)
     sent = errors = 0
     first_error: str | None = None
-    bus = transport.bus_from_args(args)
-    with bus, _progress(len(selected), args.quiet or args.fast and len(selected) < 1000) as bar:
+    kwargs = transport.bus_kwargs_from_args(args)
+    warn_in_process("replay", kwargs, "the replayed frames")
+    bus = transport.open_bus(**kwargs)
+    quiet = not progress_wanted(args) or (args.fast and len(selected) < 1000)
+    with bus, _progress(len(selected), quiet) as bar:
         for msg in sync:
             try:
                 bus.send(msg, timeout=1.0)
@@ -154,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
     print(
         f"replayed {sent} of {len(selected)} frames ({span:.3f} s of log) from {args.log}"
-        f" onto {transport.describe(transport.bus_kwargs_from_args(args))}"
+        f" onto {transport.describe(kwargs)}"
         + (f"; {errors} send errors, first: {first_error}" if errors else ""),
         file=sys.stderr,
     )
@@ -173,7 +175,7 @@ class _NoBar:
 
 
 def _progress(total: int, quiet: bool) -> Any:
-    if quiet or not sys.stderr.isatty():
+    if quiet:
         return _NoBar()
     from tqdm import tqdm
 

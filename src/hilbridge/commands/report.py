@@ -1,10 +1,14 @@
 """``hilbridge report LOG [-o DIR]``: decode a CAN log and write CSV, PNG plots, summary.md.
 
-Writes into DIR (default ``LOG`` without suffix + ``-report``):
+Writes into DIR (default ``LOG-report`` next to the log, e.g. ``run.blf-report``):
 
 * ``frames.csv``: one row per frame: time, id, message, direction, accepted or the
   rejection reason, raw payload;
-* ``signals.csv``: one row per decoded signal value (tidy: time, message, signal, value);
+* ``signals.csv``: one row per signal value of every frame whose ID is in the DBC, named as
+  the DBC names them (``name`` = ``Position.X``, ``WheelCmd_FL.Speed``, the form
+  ``cantools plot`` takes; also ``message`` and ``signal`` apart), CRC and counter
+  included, with the DBC unit and the frame's status (as in frames.csv), so it joins with
+  cantools, the DBC and frames.csv (by ``index``);
 * ``path.png``, ``errors.png``, ``wheels.png``, ``observer.png``, ``rejections.png``;
 * ``summary.md``: what the run was and its main figures.
 
@@ -19,6 +23,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from hilbridge.commands.common import check_sidecar_arg, number, plain_text, read_log_arg
 from hilbridge.errors import CommandError, HilbridgeError
 
 __all__ = ["add_subparser", "run"]
@@ -29,17 +34,22 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "report",
         help="decode a CAN log: CSV of every signal, PNG plots, summary.md",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=plain_text(__doc__),
     )
     p.add_argument("log", metavar="LOG", help="log file (.blf, .asc, .log, ...)")
-    p.add_argument("-o", "--out", metavar="DIR", default=None, help="output directory")
+    p.add_argument(
+        "-o",
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="output directory (default: LOG-report next to the log, e.g. run.blf-report)",
+    )
     p.add_argument(
         "--dbc", metavar="FILE", default=None, help="DBC of the log (default: hilbridge's)"
     )
     p.add_argument(
         "--t-ss",
-        type=float,
+        type=number(0, unit="s"),
         default=10.0,
         metavar="S",
         help="start of the steady-state window of the error figures (s, default 10)",
@@ -55,6 +65,12 @@ def add_subparser(subparsers: Any) -> None:
         action="store_true",
         help="report on the readable part of a truncated/corrupt log instead of refusing it",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="use a sidecar that does not match the log (another run's, another schema) "
+        "instead of refusing it",
+    )
     p.add_argument("--no-plots", action="store_true", help="CSV and summary only")
     p.set_defaults(func=run)
 
@@ -67,20 +83,19 @@ def run(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
-    from hilbridge.logs import LogError, load_sidecar, read_log
+    from hilbridge.logs import load_sidecar
     from hilbridge.report import decode_log, summary_md, write_csvs
 
     log_path = Path(args.log)
     out = Path(args.out) if args.out else log_path.with_name(log_path.name + "-report")
-    try:
-        contents = read_log(log_path, partial=args.partial)
-    except LogError as exc:
-        hint = " (--partial: report on the frames before the break)" if exc.where else ""
-        raise CommandError(str(exc) + hint) from exc
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"{out}: cannot write the report: is a file, not a directory")
+    contents = read_log_arg(args, "report on")
     if not contents.messages:
         raise CommandError(f"{log_path}: the log holds no frames: nothing to report")
     if args.sidecar:
         contents = dataclasses.replace(contents, sidecar=load_sidecar(args.sidecar))
+    check_sidecar_arg("report", args, contents, contents.sidecar)
     try:
         data = decode_log(contents, args.dbc)
     except HilbridgeError as exc:  # a DBC that cannot be used, or not the log's

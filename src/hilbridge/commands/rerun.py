@@ -16,7 +16,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from hilbridge.commands.common import CONTROLLERS, print_json, warn
+from hilbridge.commands.common import (
+    CONTROLLERS,
+    check_sidecar_arg,
+    plain_text,
+    print_json,
+    read_log_arg,
+    warn,
+)
 from hilbridge.errors import CommandError, HilbridgeError
 
 
@@ -27,8 +34,7 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "rerun",
         help="re-run the controller offline on a log and compare its commands",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=plain_text(__doc__),
     )
     p.add_argument("log", metavar="LOG", help="log file (.blf, .asc, .log, ...)")
     p.add_argument(
@@ -52,6 +58,12 @@ def add_subparser(subparsers: Any) -> None:
         action="store_true",
         help="re-run the readable part of a truncated/corrupt log instead of refusing it",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="use a sidecar that does not match the log (another run's, another schema, a "
+        "capture with other traffic) instead of refusing it",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_config_arguments(p)
     p.set_defaults(func=run)
@@ -62,19 +74,16 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from hilbridge.config import config_from_args
-    from hilbridge.logs import LogError, load_sidecar, read_log
+    from hilbridge.logs import load_sidecar
     from hilbridge.rerun import RerunError, RerunSetup, rerun, setup_from_sidecar
 
-    try:
-        contents = read_log(args.log, partial=args.partial)
-    except LogError as exc:
-        hint = " (--partial: re-run the frames before the break)" if exc.where else ""
-        raise CommandError(str(exc) + hint) from exc
+    contents = read_log_arg(args, "re-run")
     if not contents.complete and contents.problem:
         warn("rerun", f"{args.log}: {contents.problem}")
     if not contents.messages:
         raise CommandError(f"{args.log}: the log holds no frames")
     sidecar = load_sidecar(args.sidecar) if args.sidecar else contents.sidecar
+    check_sidecar_arg("rerun", args, contents, sidecar)
     try:
         recorded = setup_from_sidecar(sidecar)
     except RerunError as exc:

@@ -33,7 +33,7 @@ def add_subparser(subparsers: Any) -> None:
     common.add_common_arguments(p, node="robot")
     p.add_argument(
         "--wait-controller",
-        type=float,
+        type=common.number(0, inf=True, unit="s"),
         default=None,
         metavar="S",
         help="wait up to S s for the controller's heartbeat before the first frame "
@@ -41,7 +41,7 @@ def add_subparser(subparsers: Any) -> None:
     )
     p.add_argument(
         "--lockstep-timeout",
-        type=float,
+        type=common.number(0, above=True, unit="s"),
         default=1.0,
         metavar="S",
         help="lockstep: longest wait for the commands answering a frame (default 1 s)",
@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     kwargs = common.bus_kwargs(args, config)
     mode = common.timing_mode(args, config, kwargs)
     lockstep = mode == "lockstep"
+    common.warn_in_process("robot", kwargs, "the virtual robot")
     wait = args.wait_controller if args.wait_controller is not None else (10.0 if lockstep else 0.0)
     stop = threading.Event()
     interrupted = common.install_stop_handlers(stop)
@@ -87,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
         {
             "mode": mode,
             "bus": describe(kwargs),
+            "trajectory": config.controller.trajectory.kind,
             "noise": config.noise.kind,
             "seed": config.noise.seed,
             "ideal_drives": config.drive.ideal,
@@ -98,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     common.print_summary(
         args,
         summary,
-        f"robot: {summary['periods']} periods ({summary['sim_s']:.2f} s simulated), "
+        f"robot ({summary['trajectory']}): {summary['periods']} periods "
+        f"({summary['sim_s']:.2f} s simulated), "
         f"{summary['commands_rx']} commands, {summary['watchdog_trips']} watchdog trips, "
         f"{summary['rejected']} rejected",
     )

@@ -18,6 +18,7 @@ import json
 import sys
 from typing import Any
 
+from hilbridge.commands.common import add_quiet_argument, number, progress_wanted
 from hilbridge.errors import CommandError
 
 
@@ -43,7 +44,11 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--seed", type=int, default=1, help="seed of the fault streams")
     p.add_argument(
-        "--start", type=float, default=12.0, metavar="S", help="fault start (simulated s)"
+        "--start",
+        type=number(),  # finite; the range is the suite's check, named in its error
+        default=12.0,
+        metavar="S",
+        help="fault start (simulated s)",
     )
     p.add_argument(
         "--polls",
@@ -52,6 +57,7 @@ def add_subparser(subparsers: Any) -> None:
         metavar="N",
         help="controller polls per sensor period (timer resolution)",
     )
+    add_quiet_argument(p)
     add_config_arguments(p)
     p.set_defaults(func=run)
 
@@ -84,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         )
 
     def progress(result: Any) -> None:
-        if not args.json:
+        if progress_wanted(args):
             mark = "ok" if result.passed else "FAIL"
             print(f"  {result.scenario}: {mark}", file=sys.stderr, flush=True)
 

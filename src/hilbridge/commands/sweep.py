@@ -23,9 +23,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hilbridge.commands.common import number
+
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``sweep`` on the dispatcher's subparsers."""
+    from hilbridge.config import add_config_arguments
+
     p = subparsers.add_parser(
         "sweep",
         help="Monte Carlo / grid sweeps over config keys (offline sim or lockstep HIL) on Dask",
@@ -57,12 +61,17 @@ def add_subparser(subparsers: Any) -> None:
     )
     p.add_argument(
         "--connect-timeout",
-        type=float,
+        type=number(0, above=True, unit="s"),
         default=10.0,
         metavar="S",
         help="seconds to wait for --scheduler (default 10)",
     )
-    p.add_argument("--report", metavar="DIR", default=None, help="write figures + summary.md")
+    p.add_argument(
+        "--report",
+        metavar="DIR",
+        default=None,
+        help="write figures + summary.md into DIR (default: no report)",
+    )
     p.add_argument(
         "--dry-run", action="store_true", help="validate and count the rows; run nothing"
     )
@@ -70,8 +79,26 @@ def add_subparser(subparsers: Any) -> None:
         "--retry-errors", action="store_true", help="run again the rows whose run raised"
     )
     prog = p.add_mutually_exclusive_group()
-    prog.add_argument("--progress", dest="progress", action="store_const", const=True, default=None)
-    prog.add_argument("--no-progress", dest="progress", action="store_const", const=False)
+    prog.add_argument(
+        "--progress",
+        dest="progress",
+        action="store_const",
+        const=True,
+        default=None,
+        help="show progress (default: only when stderr is a terminal)",
+    )
+    prog.add_argument(
+        "--no-progress",
+        dest="progress",
+        action="store_const",
+        const=False,
+        help="no progress, also on a terminal",
+    )
+    group = add_config_arguments(p)
+    group.description = (
+        "--config replaces the spec's base configuration (its config = ...), --set "
+        "overrides keys of it; the spec's sets, grid and draws apply on top"
+    )
     p.set_defaults(func=run)
 
 
@@ -102,6 +129,18 @@ def run(args: argparse.Namespace) -> int:
         spec = load_spec(args.spec)
     except ConfigError as exc:
         return _fail(str(exc))
+    if args.config or args.config_set:
+        import dataclasses
+
+        from hilbridge.config import apply_overrides, load_config, parse_override
+
+        try:
+            base = load_config(args.config) if args.config else spec.base
+            sets = dict(parse_override(s) for s in args.config_set)
+            base = apply_overrides(base, **sets)
+        except ConfigError as exc:
+            return _fail(str(exc))
+        spec = dataclasses.replace(spec, base=base, base_file=args.config or spec.base_file)
     try:
         _check_extra()
     except ImportError as exc:

@@ -101,6 +101,10 @@ class ControllerNode:
         Wall-clock silence (s) after which a lockstep controller treats the sensor as lost.
     budget : float, optional
         Tick latency budget (s); default half a sensor period.
+    overrun_warnings : bool, optional
+        Log a (rate-limited) warning for a tick over ``budget``; default: in real time only
+        (lockstep and a simulated ``clock`` have no deadlines to miss). Overruns are
+        counted either way.
     record : bool
         Keep every tick in :attr:`ticks` (in-process runs; memory grows with run length).
     brake_on_exit : bool
@@ -132,6 +136,7 @@ class ControllerNode:
         lockstep: bool = False,
         lockstep_timeout: float = 0.5,
         budget: float | None = None,
+        overrun_warnings: bool | None = None,
         record: bool = False,
         brake_on_exit: bool = True,
         notifier: Any = None,
@@ -161,7 +166,10 @@ class ControllerNode:
         self.plausibility = Plausibility(self.safety_params, self.period)
         self.lockstep = lockstep
         self.lockstep_timeout = lockstep_timeout
-        self.stats = LatencyStats(budget if budget is not None else 0.5 * self.period, log=log)
+        warn = not lockstep if overrun_warnings is None else overrun_warnings
+        self.stats = LatencyStats(
+            budget if budget is not None else 0.5 * self.period, log=log if warn else None
+        )
         #: |inter-arrival time - expected| of position frames (real time: sensor jitter)
         self.arrival = LatencyStats(0.5 * self.period)
         self._last_arrival: float | None = None

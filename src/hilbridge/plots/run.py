@@ -1,4 +1,5 @@
-"""The PNG of a ``hilbridge demo`` run: path, tracking error, wheel commands vs states, state.
+"""The PNG of a ``hilbridge demo`` run: path, tracking error, controller state, wheel FL,
+observer.
 
 matplotlib is imported inside :func:`plot_run` (object-oriented ``Figure`` API, no pyplot,
 no GUI backend), so importing this module costs nothing.
@@ -8,27 +9,39 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from hilbridge.plots.style import caption, draw_reference, positive_only, trajectory_name
 
 if TYPE_CHECKING:
     from hilbridge.nodes.runner import RunResult
 
-__all__ = ["plot_run"]
+__all__ = ["plot_run", "run_figure"]
 
 _WHEELS = ("FL", "FR", "RL", "RR")
 
 
-def plot_run(result: RunResult, path: str | Path) -> Path:
-    """Write a 2x2 figure of an in-process run to ``path`` (PNG) and return the path.
+def plot_run(result: RunResult, path: str | Path, *, t_ss: float = 10.0) -> Path:
+    """Write :func:`run_figure` of an in-process run to ``path`` (PNG); return the path."""
+    out = Path(path)
+    run_figure(result, t_ss=t_ss).savefig(out)
+    return out
 
-    Panels: path in the plane (reference, measured, true); true tracking error norm (m,
-    log scale) with the controller state; commanded vs actual FL wheel speed (drive
-    dynamics, watchdog periods shaded); the observer's heading estimate error.
+
+def run_figure(result: RunResult, *, t_ss: float = 10.0) -> Any:
+    """The figure of an in-process run (a matplotlib ``Figure``, not saved).
+
+    Panels: path in the plane (robot, measured, and the reference dashed on top); the
+    true tracking error norm (m, log scale; exact zeros are not drawn) with the
+    steady-state window from ``t_ss`` (s); the controller state on its own axis below it;
+    commanded vs actual FL wheel speed (m/s, watchdog periods shaded); the error of the
+    observer's heading estimate (dimensionless), eq. (14)-(15), in the caption.
     """
     from matplotlib.figure import Figure
 
+    from hilbridge.core.safety import ControllerState
     from hilbridge.core.trajectory import make_trajectory
 
     robot = result.robot
@@ -42,57 +55,61 @@ def plot_run(result: RunResult, path: str | Path) -> Path:
     beta = np.array([r.beta for r in samples])
     xm = np.array([r.x_meas for r in samples])
     ym = np.array([r.y_meas for r in samples])
-    traj = make_trajectory(ctl.params.trajectory)
+    spec = ctl.params.trajectory
+    traj = make_trajectory(spec)
     ref = traj.positions(t)
 
-    fig = Figure(figsize=(11.0, 8.0), dpi=100, layout="constrained")
-    axes = fig.subplots(2, 2)
+    fig = Figure(figsize=(11.0, 8.5), dpi=100, layout="constrained")
+    gs = fig.add_gridspec(3, 2, height_ratios=[3.0, 1.2, 4.0])
     rms = s.get("rms_ss")
     rms_text = f"{1e3 * rms:.2f} mm" if isinstance(rms, float) and math.isfinite(rms) else "n/a"
     fig.suptitle(
-        f"hilbridge demo: {s['controller']}, noise {s['noise']}, {s['mode']}, "
-        f"{'ideal' if s['ideal_drives'] else 'modelled'} drives - rms_ss {rms_text}"
+        f"hilbridge demo: {trajectory_name(spec)}, {s['controller']} controller, "
+        f"noise {s['noise']}, {s['mode']}, {'ideal' if s['ideal_drives'] else 'modelled'} "
+        f"drives; steady-state rms error {rms_text}"
     )
 
-    ax = axes[0, 0]
+    ax = fig.add_subplot(gs[0:2, 0])
     if len(t):
-        ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1.0, label="reference")
-        ax.plot(xm, ym, color="0.75", lw=0.6, label="measured (CAN)")
-        ax.plot(x, y, color="tab:blue", lw=1.3, label="robot (true)")
-        ax.plot(x[0], y[0], "o", color="tab:red", label="start")
+        ax.plot(xm, ym, color="0.7", lw=0.6, label="measured (Position frames)")
+        ax.plot(x, y, color="tab:blue", lw=2.0, label="robot (true)")
+        draw_reference(ax, ref[:, 0], ref[:, 1])
+        ax.plot(x[0], y[0], "o", color="tab:red", zorder=6, label="start")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title("path")
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="best")
 
-    ax = axes[0, 1]
+    ax = fig.add_subplot(gs[0, 1])
+    ax_state = fig.add_subplot(gs[1, 1], sharex=ax)
     if len(t):
-        err = np.hypot(x - ref[:, 0], y - ref[:, 1])
-        ax.semilogy(t, np.maximum(err, 1e-6), color="tab:blue", lw=1.0, label="true error")
-        ax.axvline(10.0, color="0.6", ls=":", lw=1.0)
-        ax.set_ylim(1e-5, None)
-    if ticks:
-        ax2 = ax.twinx()
-        ax2.step(
-            [k.t for k in ticks],
-            [k.state for k in ticks],
-            where="post",
-            color="tab:red",
-            lw=0.8,
-            alpha=0.6,
+        err, zeros = positive_only(np.hypot(x - ref[:, 0], y - ref[:, 1]))
+        label = "|true position - reference|" + (
+            f" ({zeros} exact zeros not drawn)" if zeros else ""
         )
-        ax2.set_yticks([0, 1, 2, 3], ["INIT", "TRACK", "DEGR", "STOP"], fontsize=7)
-        ax2.set_ylim(-0.3, 3.3)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("|position error| (m)")
-    ax.set_title("tracking error vs ground truth (controller state in red)")
+        ax.semilogy(t, err, color="tab:blue", lw=1.0, label=label)
+        ax.axvline(t_ss, color="0.5", ls=":", lw=1.0, label=f"steady state from {t_ss:g} s")
+        ax.legend(fontsize=8, loc="upper right")
+    ax.set_ylabel("tracking error (m)")
+    ax.set_title("tracking error against ground truth")
+    ax.tick_params(labelbottom=False)
+    names = [c.name for c in sorted(ControllerState)]
+    if ticks:
+        ax_state.step(
+            [k.t for k in ticks], [k.state for k in ticks], where="post", color="tab:red", lw=1.0
+        )
+    ax_state.set_yticks(range(len(names)), names, fontsize=7)
+    ax_state.set_ylim(-0.4, len(names) - 0.6)
+    ax_state.set_ylabel("controller\nstate")
+    ax_state.set_xlabel("t (s)")
+    ax_state.grid(True, axis="y", alpha=0.3)
 
-    ax = axes[1, 0]
+    ax = fig.add_subplot(gs[2, 0])
     if ticks and len(t):
         tc = np.array([k.t for k in ticks])
-        ax.plot(tc, [k.out.wheels[0].speed for k in ticks], color="0.6", lw=1.0, label="FL command")
-        ax.plot(t, [r.speeds[0] for r in samples], color="tab:blue", lw=1.0, label="FL actual")
+        ax.plot(tc, [k.out.wheels[0].speed for k in ticks], color="0.5", lw=1.0, label="command")
+        ax.plot(t, [r.speeds[0] for r in samples], color="tab:blue", lw=1.0, label="drive (true)")
         wd = np.array([any(r.watchdog) for r in samples])
         if wd.any():
             ax.fill_between(
@@ -103,14 +120,14 @@ def plot_run(result: RunResult, path: str | Path) -> Path:
                 transform=ax.get_xaxis_transform(),
                 color="tab:red",
                 alpha=0.15,
-                label="watchdog",
+                label="drive watchdog",
             )
+        ax.legend(fontsize=8)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("wheel speed (m/s)")
-    ax.set_title("drive unit FL: command vs state")
-    ax.legend(fontsize=8)
+    ax.set_title("front-left wheel: speed command and drive")
 
-    ax = axes[1, 1]
+    ax = fig.add_subplot(gs[2, 1])
     if ticks and len(t):
         # controller tick k answers the robot's sample k (same sensor time base)
         by_t = {round(k.t * ctl.params.rate_hz): k for k in ticks}
@@ -118,16 +135,26 @@ def plot_run(result: RunResult, path: str | Path) -> Path:
         kk = [by_t[round(samples[i].t * ctl.params.rate_hz)] for i in idx]
         ti = t[idx]
         ax.plot(
-            ti, np.sin(beta[idx]) - [k.out.p3_hat for k in kk], lw=1.0, label="sin(beta) - p3_hat"
+            ti,
+            np.sin(beta[idx]) - [k.out.p3_hat for k in kk],
+            lw=1.0,
+            label=r"$\sin\beta - \hat p_3$",
         )
         ax.plot(
-            ti, np.cos(beta[idx]) - [k.out.p4_hat for k in kk], lw=1.0, label="cos(beta) - p4_hat"
+            ti,
+            np.cos(beta[idx]) - [k.out.p4_hat for k in kk],
+            lw=1.0,
+            label=r"$\cos\beta - \hat p_4$",
         )
+        ax.legend(fontsize=8)
+    ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("estimation error")
-    ax.set_title("observer (14)-(15) estimation error")
-    ax.legend(fontsize=8)
-
-    out = Path(path)
-    fig.savefig(out)
-    return out
+    ax.set_ylabel("estimation error (dimensionless)")
+    ax.set_title("observer: error of its heading estimate")
+    caption(
+        fig,
+        r"Observer, eq. (14)-(15) of the paper: $\hat p_3$ and $\hat p_4$ estimate "
+        r"$\sin\beta$ and $\cos\beta$ of the heading $\beta$. Tracking error: "
+        r"$\|(x, y) - r(t)\|$, true position against the reference $r(t)$.",
+    )
+    return fig
