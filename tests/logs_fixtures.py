@@ -18,6 +18,10 @@ from hilbridge.logs import RunLog, sidecar_path
 DEMO_SECONDS = 3.0
 DEMO_TICKS = 301  # positions k = 0 .. 300
 
+#: A 3 s lockstep demo log recorded by hilbridge 302f049, before robot.sensor_rate_hz and
+#: safety.sensor_period retired (tests/data/runlog1-302f049/README.md).
+OLD_LOG = Path(__file__).parent / "data" / "runlog1-302f049" / "run.blf"
+
 
 def record_demo(path: Path, *extra: str, seconds: float = DEMO_SECONDS) -> dict[str, object]:
     """Run a lockstep demo on a private virtual channel, logging to ``path``; its summary."""

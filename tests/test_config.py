@@ -13,6 +13,7 @@ import pytest
 
 from hilbridge import config as cfgmod
 from hilbridge.config import (
+    RETIRED_KEYS,
     BusParams,
     Config,
     ConfigError,
@@ -24,6 +25,7 @@ from hilbridge.config import (
     load_config,
     parse_override,
     to_mapping,
+    upgrade_recorded,
 )
 from hilbridge.core.params import ParameterError
 
@@ -201,6 +203,53 @@ def test_the_rate_is_stored_once(tmp_path: Path) -> None:
     assert cfg2.controller.rate_hz == 50.0
     with pytest.raises(ConfigError, match="robot.sensor_rate_hz: not a setting"):
         apply_overrides(Config(), **{"robot.sensor_rate_hz": 50})
+
+
+@pytest.mark.parametrize("key", sorted(RETIRED_KEYS))
+def test_retired_keys_are_not_settings(key: str) -> None:
+    section, name = key.split(".")
+    assert name not in to_mapping(Config())[section]
+    with pytest.raises(ConfigError, match=rf"^overrides: {key}: not a setting: its value is "):
+        config_from_args(argparse.Namespace(config=None, config_set=[f"{key}=1.0"]))
+
+
+def test_a_recorded_table_with_retired_keys_is_upgraded_with_notes() -> None:
+    table = to_mapping(Config())
+    table["robot"]["sensor_rate_hz"] = 50.0  # disagrees with controller.rate_hz = 100
+    table["safety"]["sensor_period"] = 0.01
+    upgraded, notes = upgrade_recorded(table)
+    assert table["safety"]["sensor_period"] == 0.01  # the input is not modified
+    assert from_mapping(Config, upgraded, "config") == Config()
+    assert notes == (
+        "config.robot.sensor_rate_hz = 50.0 dropped: no longer a setting, and it DISAGREES "
+        "with controller.rate_hz = 100, which is used instead",
+        "config.safety.sensor_period = 0.01 dropped: no longer a setting, "
+        "1 / controller.rate_hz = 0.01 gives the same",
+    )
+    # derived from the recorded rate, not the default one
+    table = {"controller": {"rate_hz": 50}, "safety": {"sensor_period": 0.02}}
+    assert upgrade_recorded(table)[1] == (
+        "config.safety.sensor_period = 0.02 dropped: no longer a setting, "
+        "1 / controller.rate_hz = 0.02 gives the same",
+    )
+    current = to_mapping(Config())
+    assert upgrade_recorded(current) == (current, ())
+
+
+def test_upgrading_a_bad_recorded_table_leaves_the_error_to_the_loader() -> None:
+    bad = {"controller": {"rate_hz": "fast"}, "safety": {"sensor_period": 0.01}}
+    upgraded, notes = upgrade_recorded(bad)
+    assert notes == (
+        "config.safety.sensor_period = 0.01 dropped: no longer a setting (1 / controller.rate_hz)",
+    )
+    with pytest.raises(ConfigError, match=r"^config\.controller\.rate_hz: expected a number"):
+        from_mapping(Config, upgraded, "config")
+    # a retired value that is not a number disagrees (it is not taken for the same)
+    notes = upgrade_recorded({"safety": {"sensor_period": "0.01"}})[1]
+    assert notes == (
+        "config.safety.sensor_period = '0.01' dropped: no longer a setting, and it "
+        "DISAGREES with 1 / controller.rate_hz = 0.01, which is used instead",
+    )
 
 
 def test_apply_overrides_revalidates_and_skips_none() -> None:

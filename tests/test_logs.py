@@ -16,10 +16,13 @@ from pathlib import Path
 
 import can
 import pytest
-from logs_fixtures import edit_sidecar, small_log
+from logs_fixtures import OLD_LOG, edit_sidecar, small_log
 
+from hilbridge.config import Config, from_mapping
 from hilbridge.logs import (
     DIGEST_HEAD_FRAMES,
+    SIDECAR_SCHEMA,
+    UPGRADE_NOTES,
     FrameDigest,
     LogError,
     RunLog,
@@ -627,3 +630,36 @@ def test_a_directory_is_not_called_missing(tmp_path: Path) -> None:
         read_log(tmp_path)
     with pytest.raises(LogError, match="no such log file"):
         read_log(tmp_path / "missing.blf")
+
+
+def test_an_older_sidecar_is_upgraded_as_it_is_read() -> None:
+    # recorded by hilbridge 302f049: run.config has robot.sensor_rate_hz, safety.sensor_period
+    raw = json.loads(sidecar_path(OLD_LOG).read_text())
+    side = read_sidecar(OLD_LOG)
+    assert side is not None and side["schema"] == raw["schema"] == SIDECAR_SCHEMA
+    assert side[UPGRADE_NOTES] == [
+        "config.robot.sensor_rate_hz = 100.0 dropped: no longer a setting, "
+        "controller.rate_hz = 100 gives the same",
+        "config.safety.sensor_period = 0.01 dropped: no longer a setting, "
+        "1 / controller.rate_hz = 0.01 gives the same",
+    ]
+    assert UPGRADE_NOTES not in raw
+    config = side["run"]["config"]
+    del raw["run"]["config"]["robot"]["sensor_rate_hz"]
+    del raw["run"]["config"]["safety"]["sensor_period"]
+    assert config == raw["run"]["config"]  # all else as recorded
+    assert {k: v for k, v in side.items() if k != UPGRADE_NOTES} == raw
+    loaded = from_mapping(Config, config, "config")
+    assert loaded.controller.rate_hz == 100.0 and loaded.timing.mode == "realtime"
+    contents = read_log(OLD_LOG)
+    assert contents.complete and contents.sidecar == side
+    assert check_sidecar(contents, side).refused is None
+
+
+def test_a_current_sidecar_is_read_as_written(tmp_path: Path) -> None:
+    path = tmp_path / "a.blf"
+    with RunLog(path, {"command": "test", "config": Config()}):
+        pass
+    side = read_sidecar(path)
+    assert side is not None and side["run"]["config"]["safety"]["stale_periods"] == 3
+    assert side == json.loads(sidecar_path(path).read_text())

@@ -36,7 +36,7 @@ import textwrap
 import tomllib
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
@@ -61,6 +61,9 @@ __all__ = [
     "load_config",
     "parse_override",
     "to_mapping",
+    "upgrade_recorded",
+    "RETIRED_KEYS",
+    "RetiredKey",
 ]
 
 T = TypeVar("T")
@@ -382,19 +385,109 @@ def _convert(tp: Any, value: object, path: str) -> Any:
     return value  # an exotic hint (TypeVar, Callable, ...): let the dataclass check it
 
 
-#: Keys that are no longer settings, and where their value is set now.
-_MOVED = {
-    "robot.sensor_rate_hz": "the sensor rate is controller.rate_hz (stored once)",
-    "safety.sensor_period": "the sensor period is 1 / controller.rate_hz (stored once)",
+@dataclass(frozen=True)
+class RetiredKey:
+    """A key that is no longer a setting (:data:`RETIRED_KEYS`).
+
+    Attributes
+    ----------
+    now : str
+        What gives its value now, e.g. ``"1 / controller.rate_hz"``.
+    derive : callable
+        That value, computed from a :class:`Config`.
+    """
+
+    now: str
+    derive: Callable[[Config], float]
+
+
+#: Keys that are no longer settings (dotted, from the top of the file), with what gives
+#: their value now. A configuration file or ``--set`` with one is refused; a log's sidecar
+#: recorded before a key retired has it dropped by :func:`upgrade_recorded`, with a note.
+RETIRED_KEYS: dict[str, RetiredKey] = {
+    # retired when the rate was stored once (sidecars of hilbridge-runlog/1 up to 302f049)
+    "robot.sensor_rate_hz": RetiredKey("controller.rate_hz", lambda c: c.controller.rate_hz),
+    "safety.sensor_period": RetiredKey(
+        "1 / controller.rate_hz", lambda c: 1.0 / c.controller.rate_hz
+    ),
 }
+
+
+def upgrade_recorded(
+    table: Mapping[str, object], prefix: str = "config"
+) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """A configuration table recorded by an older hilbridge, made loadable.
+
+    A log's sidecar records the whole configuration (``run.config``, :func:`to_mapping`);
+    a key retired since (:data:`RETIRED_KEYS`) would make it fail to load. Each one is
+    dropped with a note that gives its recorded value and the value this hilbridge derives
+    instead, and says so when the two disagree (a recording from an inconsistent
+    configuration: what it did then is not what a re-run does now). Nothing else changes;
+    :func:`from_mapping` reports any other problem of the table.
+
+    Parameters
+    ----------
+    table : Mapping
+        The recorded :class:`Config` table (not modified).
+    prefix : str
+        Dotted path of ``table`` in the notes (the sidecar's ``"config"``).
+
+    Returns
+    -------
+    table : dict
+        A copy without the retired keys.
+    notes : tuple of str
+        One per key dropped (empty when the table was already current).
+    """
+    upgraded: dict[str, Any] = {
+        k: dict(v) if isinstance(v, Mapping) else v for k, v in table.items()
+    }
+    dropped: list[tuple[str, object]] = []
+    for key in RETIRED_KEYS:
+        section, name = key.split(".")
+        sub = upgraded.get(section)
+        if isinstance(sub, dict) and name in sub:
+            dropped.append((key, sub.pop(name)))
+    if not dropped:
+        return upgraded, ()
+    try:
+        current: Config | None = from_mapping(Config, upgraded, prefix)
+    except ConfigError:
+        current = None  # the caller's loader reports it
+    notes = []
+    for key, value in dropped:
+        retired = RETIRED_KEYS[key]
+        where = _join(prefix, key)
+        if current is None:
+            notes.append(f"{where} = {value!r} dropped: no longer a setting ({retired.now})")
+            continue
+        derived = retired.derive(current)
+        same = (
+            isinstance(value, int | float)
+            and not isinstance(value, bool)
+            and math.isclose(value, derived, rel_tol=1e-6)
+        )
+        if same:
+            notes.append(
+                f"{where} = {value!r} dropped: no longer a setting, {retired.now} "
+                f"= {derived:g} gives the same"
+            )
+        else:
+            notes.append(
+                f"{where} = {value!r} dropped: no longer a setting, and it DISAGREES with "
+                f"{retired.now} = {derived:g}, which is used instead"
+            )
+    return upgraded, tuple(notes)
 
 
 def _build(cls: type[T], table: Mapping[str, object], prefix: str) -> T:
     fields = {f.name: f for f in _init_fields(cls)}
     for key in table:
-        if _join(prefix, str(key)) in _MOVED:
+        retired = RETIRED_KEYS.get(_join(prefix, str(key)))
+        if retired is not None:
             raise ConfigError(
-                _join(prefix, str(key)), f"not a setting: {_MOVED[_join(prefix, str(key))]}"
+                _join(prefix, str(key)),
+                f"not a setting: its value is {retired.now} now",
             )
         if key not in fields:
             close = difflib.get_close_matches(str(key), fields, n=1, cutoff=0.6)

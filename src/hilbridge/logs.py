@@ -61,6 +61,7 @@ from hilbridge.jsonable import jsonable
 
 __all__ = [
     "SIDECAR_SCHEMA",
+    "UPGRADE_NOTES",
     "SidecarCheck",
     "LogContents",
     "LogError",
@@ -489,6 +490,11 @@ def load_sidecar(
 ) -> dict[str, Any] | None:
     """Parse a sidecar JSON file given by its own path (e.g. another log's, for a capture).
 
+    A configuration recorded by an older hilbridge (``run.config`` with keys retired since)
+    is upgraded as it is read (:func:`hilbridge.config.upgrade_recorded`): the retired keys
+    are dropped and what was done is listed under :data:`UPGRADE_NOTES` (``rerun`` and
+    ``report`` print it as warnings), which the file itself does not hold.
+
     Raises
     ------
     LogError
@@ -509,7 +515,24 @@ def load_sidecar(
         raise LogError(side, f"line {exc.lineno} column {exc.colno}", exc.msg) from exc
     if not isinstance(data, dict):
         raise LogError(side, "", "the sidecar is not a JSON object")
-    return data
+    return _upgrade(data)
+
+
+#: Key of a sidecar read by :func:`load_sidecar` that lists how an older sidecar's
+#: configuration was upgraded (one note per retired key dropped).
+UPGRADE_NOTES = "upgrade_notes"
+
+
+def _upgrade(data: dict[str, Any]) -> dict[str, Any]:
+    run = data.get("run")
+    if not (isinstance(run, dict) and isinstance(run.get("config"), dict)):
+        return data  # no configuration, or a malformed one the reader reports
+    from hilbridge.config import upgrade_recorded  # config is not needed to write logs
+
+    table, notes = upgrade_recorded(run["config"])
+    if not notes:
+        return data
+    return {**data, "run": {**run, "config": table}, UPGRADE_NOTES: list(notes)}
 
 
 @dataclasses.dataclass(frozen=True)

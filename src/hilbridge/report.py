@@ -222,6 +222,7 @@ def summary_md(data: ReportData, contents: Any, files: list[str], t_ss: float) -
 
     from hilbridge.core.metrics import max_ss, rms_ss
     from hilbridge.core.safety import ControllerState
+    from hilbridge.logs import UPGRADE_NOTES
 
     side = contents.sidecar or {}
     run = side.get("run") or {}
@@ -248,6 +249,8 @@ def summary_md(data: ReportData, contents: Any, files: list[str], t_ss: float) -
             f"rate {1.0 / data.period:g} Hz, noise "
             f"{((run.get('config') or {}).get('noise') or {}).get('kind', '?')}"
         )
+        for upgrade in side.get(UPGRADE_NOTES) or ():
+            lines.append(f"- recorded by an older hilbridge: {upgrade}")
         dbc = side.get("dbc") or {}
         if dbc.get("sha256"):
             lines.append(f"- DBC `{data.dbc_path}`, sha256 {dbc['sha256'][:16]}... (matches)")

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from logs_fixtures import DEMO_TICKS, edit_sidecar, small_log
+from logs_fixtures import DEMO_TICKS, OLD_LOG, edit_sidecar, small_log
 
 from hilbridge.cli import main as cli
 from hilbridge.codec import Codec, PositionFrame, default_dbc_path
@@ -243,3 +243,27 @@ def test_without_a_sidecar_no_tracking_error_is_made_up(
     summary = (out / "summary.md").read_text()
     assert "reference path is unknown" in summary and "rms" not in summary.split("## Frames")[0]
     assert not (out / "errors.png").exists()
+
+
+def test_report_of_a_log_recorded_before_the_rate_was_stored_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a real log of hilbridge 302f049 (tests/data/runlog1-302f049), whose sidecar's
+    # configuration holds robot.sensor_rate_hz and safety.sensor_period, retired since
+    out = tmp_path / "report"
+    assert cli(["report", str(OLD_LOG), "-o", str(out), "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: ") == err.count("recorded by an older hilbridge: ") == 2, err
+    summary = (out / "summary.md").read_text()
+    assert "- recorded by `hilbridge demo`" in summary and "rate 100 Hz" in summary
+    for key, now in (
+        ("robot.sensor_rate_hz = 100.0", "controller.rate_hz = 100"),
+        ("safety.sensor_period = 0.01", "1 / controller.rate_hz = 0.01"),
+    ):
+        assert (
+            f"- recorded by an older hilbridge: config.{key} dropped: no longer a setting, "
+            f"{now} gives the same"
+        ) in summary
+    assert "- reference: paper_circle" in summary  # the recorded configuration's path
+    with (out / "signals.csv").open() as f:
+        assert sum(1 for _ in f) > DEMO_TICKS

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import can
 import pytest
-from logs_fixtures import DEMO_TICKS
+from logs_fixtures import DEMO_TICKS, OLD_LOG
 
 from hilbridge.cli import main as cli
 from hilbridge.codec import Codec, default_dbc_path
-from hilbridge.logs import RunLog, read_log
+from hilbridge.logs import RunLog, read_log, sidecar_path
 from hilbridge.rerun import controller_view, rerun, setup_from_sidecar
 
 
@@ -321,3 +321,51 @@ def test_another_runs_sidecar_is_refused_unless_forced(
     assert "not the sidecar of" in err and "--force" in err  # (pid: even the frame count)
     # forced: the re-run goes ahead and shows the mismatches (pid against a smc log)
     assert cli(["rerun", str(log), "--sidecar", side, "--force"]) == 1
+
+
+def test_a_log_recorded_before_the_rate_was_stored_once_reruns_exact(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # a real log of hilbridge 302f049 (tests/data/runlog1-302f049): its sidecar's
+    # configuration holds robot.sensor_rate_hz and safety.sensor_period, retired since
+    rc = cli(["rerun", str(OLD_LOG), "--json"])
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert rc == 0, captured.err
+    assert out["mode"] == "exact" and out["parameters"] == "sidecar" and out["lockstep"]
+    assert out["mismatches"] == 0 and out["positions"] == DEMO_TICKS
+    assert out["commands"] == 4 * out["ticks"] > 0
+    side = sidecar_path(OLD_LOG)
+    assert captured.err.splitlines() == [
+        f"hilbridge rerun: warning: {side}: recorded by an older hilbridge: "
+        "config.robot.sensor_rate_hz = 100.0 dropped: no longer a setting, "
+        "controller.rate_hz = 100 gives the same",
+        f"hilbridge rerun: warning: {side}: recorded by an older hilbridge: "
+        "config.safety.sensor_period = 0.01 dropped: no longer a setting, "
+        "1 / controller.rate_hz = 0.01 gives the same",
+    ]
+
+
+def test_a_retired_value_that_disagrees_is_said_not_ignored(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = tmp_path / "run.blf"
+    shutil.copy(OLD_LOG, log)
+    data = json.loads(sidecar_path(OLD_LOG).read_text())
+    data["run"]["config"]["safety"]["sensor_period"] = 0.02
+    sidecar_path(log).write_text(json.dumps(data))
+    rc = cli(["rerun", str(log)])
+    err = capsys.readouterr().err
+    assert rc == 0, err  # the recording ran at 100 Hz, as the re-run does (1 / rate_hz)
+    assert (
+        "config.safety.sensor_period = 0.02 dropped: no longer a setting, and it DISAGREES "
+        "with 1 / controller.rate_hz = 0.01, which is used instead"
+    ) in err
+    # and a rate the recorded frames did not run at does show in the comparison
+    data["run"]["config"]["controller"]["rate_hz"] = 50.0
+    sidecar_path(log).write_text(json.dumps(data))
+    rc = cli(["rerun", str(log)])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert "config.safety.sensor_period = 0.02 dropped: no longer a setting, 1 / " in err
+    assert "config.robot.sensor_rate_hz = 100.0 dropped: no longer a setting, and it " in err

@@ -142,14 +142,16 @@ def check_sidecar_arg(
     """Refuse a ``sidecar`` that is not the one of the log ``contents`` unless ``--force``.
 
     A refused sidecar under ``--force``, and a sidecar whose log changed after the
-    recording, give a warning instead (see :func:`hilbridge.logs.check_sidecar`).
+    recording, give a warning instead (see :func:`hilbridge.logs.check_sidecar`); so does
+    each retired key an older sidecar's configuration had dropped as it was read
+    (:data:`hilbridge.logs.UPGRADE_NOTES`).
 
     Raises
     ------
     CommandError
         Naming the sidecar, the log and the reason.
     """
-    from hilbridge.logs import check_sidecar, sidecar_path
+    from hilbridge.logs import UPGRADE_NOTES, check_sidecar, sidecar_path
 
     check = check_sidecar(contents, sidecar)
     side = getattr(args, "sidecar", None) or sidecar_path(contents.path)
@@ -161,6 +163,8 @@ def check_sidecar_arg(
         warn(command, f"{side}: {check.refused}; used as --force says")
     if check.warning is not None:
         warn(command, f"{side}: {check.warning}")
+    for upgrade in (sidecar or {}).get(UPGRADE_NOTES) or ():
+        warn(command, f"{side}: recorded by an older hilbridge: {upgrade}")
 
 
 def steady_state_text(t_end: float, t_ss: float, figures: str) -> str:
