@@ -92,7 +92,9 @@ def test_interface_down_reopens_with_backoff(base: object) -> None:
 
 def test_judge_fails_a_slow_monitor(base: object) -> None:
     """The pass criteria can fail: a monitor that waits 10 periods is too slow."""
-    slow = replace(CFG, safety=SafetyParams(stale_periods=10, coast_periods=2))
+    # (coasting for 10 periods too: with coast_periods=2 the wheels get zero speed after the
+    # third missing period, within the 3-period bound)
+    slow = replace(CFG, safety=SafetyParams(stale_periods=10, coast_periods=10))
     r = run_scenario(short("sensor_loss"), slow, base)
     assert not r.passed
     assert any("stopped after" in f for f in r.failures)
@@ -122,3 +124,20 @@ def test_deterministic(base: object) -> None:
         for key in ("wall_s", "latency_p99_ms", "overruns"):
             d["details"].pop(key)
     assert a == b
+
+
+def test_sensor_outage_resumes_where_the_robot_stopped() -> None:
+    """0.5 s without the sensor: with "hold" the path resumes; "catch_up" races after it."""
+    from hilbridge.core.params import ControllerParams, TrajectorySpec
+
+    # once converged (from 11 s): during the convergence from the start pose both race
+    cfg = replace(CFG, start=11.0)
+    hold = run_scenario(BY_NAME["sensor_outage"], cfg)
+    assert hold.passed, hold.failures
+    assert hold.safe_stops == 1 and hold.final_state == "TRACKING"
+    catch_cfg = replace(
+        cfg, controller=ControllerParams(trajectory=TrajectorySpec(on_stop="catch_up"))
+    )
+    catch = run_scenario(BY_NAME["sensor_outage"], catch_cfg)
+    assert hold.rms_after_recovery is not None and catch.rms_after_recovery is not None
+    assert hold.rms_after_recovery < 0.3 * catch.rms_after_recovery, (hold, catch)

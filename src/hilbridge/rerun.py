@@ -68,10 +68,13 @@ __all__ = [
     "RerunError",
     "RerunResult",
     "RerunSetup",
+    "TimingDecision",
     "check_dbc",
+    "decide_timing",
     "controller_view",
     "rerun",
     "setup_from_sidecar",
+    "sidecar_timing",
     "single_view",
 ]
 
@@ -132,6 +135,8 @@ class FrameDiff:
         Recorded and re-run payloads.
     expected_signals, got_signals : dict or None
         The same, decoded (speed m/s, angle rad, enable, brake, counter).
+    reason : str
+        Why (as far as the re-run can tell).
     """
 
     tick: int
@@ -144,6 +149,7 @@ class FrameDiff:
     got: bytes | None
     expected_signals: dict[str, Any] | None
     got_signals: dict[str, Any] | None
+    reason: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form (payloads as hex)."""
@@ -167,7 +173,33 @@ class FrameDiff:
             f" at {self.timestamp:.6f}, {self.name} ({d['id']})\n"
             f"  expected {d['expected']}  [{sig(self.expected_signals)}]\n"
             f"  got      {d['got']}  [{sig(self.got_signals)}]"
+            + (f"\n  reason: {self.reason}" if self.reason else "")
         )
+
+
+@dataclasses.dataclass(frozen=True)
+class TimingDecision:
+    """How a capture was timed, and why the re-run thinks so.
+
+    Attributes
+    ----------
+    mode : {"lockstep", "realtime"}
+    source : {"sidecar", "option", "auto"}
+    rate_hz : float or None
+        The sensor rate seen in a real-time capture when it is not the configured one (the
+        re-run then uses it), else None.
+    evidence : str
+        One line for a person.
+    """
+
+    mode: str
+    source: str
+    rate_hz: float | None
+    evidence: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return dataclasses.asdict(self)
 
 
 @dataclasses.dataclass
@@ -197,6 +229,21 @@ class RerunResult:
         Commands of the last tick(s) that the log ended before recording.
     exit_brake : bool
         The log ends with the brake commands the node sends when it stops.
+    recorded : int
+        Command frames in the log (compared or not produced by the re-run).
+    matched : int
+        Of those, the ones the re-run produced bit for bit.
+    bit_exact : float
+        ``matched / recorded`` (1 when the log has no command).
+    mismatch_list : list of FrameDiff
+        The mismatches, each with its reason (the first ``MAX_LISTED``).
+    reasons : dict
+        Mismatches counted by reason.
+    reconstructed : list of dict
+        Real time: the timer decisions reconstructed from the capture (see :func:`rerun`),
+        each with the log index and time of the frame or tick and the reason.
+    timing : TimingDecision or None
+        How the capture was timed (set by the caller that decided it).
     """
 
     ticks: int = 0
@@ -212,11 +259,20 @@ class RerunResult:
     ticks_per_s: float = 0.0
     trailing: int = 0
     exit_brake: bool = False
+    recorded: int = 0
+    matched: int = 0
+    bit_exact: float = 1.0
+    mismatch_list: list[FrameDiff] = dataclasses.field(default_factory=list)
+    reasons: dict[str, int] = dataclasses.field(default_factory=dict)
+    reconstructed: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    timing: TimingDecision | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         d = dataclasses.asdict(self)
         d["first_mismatch"] = self.first_mismatch.as_dict() if self.first_mismatch else None
+        d["mismatch_list"] = [m.as_dict() for m in self.mismatch_list]
+        d["timing"] = self.timing.as_dict() if self.timing is not None else None
         return d
 
 
@@ -255,6 +311,30 @@ def setup_from_sidecar(sidecar: dict[str, Any] | None) -> RerunSetup:
         source="sidecar" if table is not None else "defaults",
         drives=config.drives if config.drives.protocol != "dbc" else None,
     )
+
+
+def sidecar_timing(sidecar: dict[str, Any] | None) -> str | None:
+    """``"lockstep"`` / ``"realtime"`` as the sidecar records the run, None if it does not.
+
+    Raises
+    ------
+    RerunError
+        The sidecar's ``run`` is not a table.
+    """
+    if sidecar is None:
+        return None
+    run = _sidecar_table(sidecar, "run")
+    lockstep = run.get("lockstep")
+    if lockstep is not None:
+        return "lockstep" if lockstep else "realtime"
+    mode = run.get("mode")
+    if mode is None:
+        table = run.get("config")
+        timing = table.get("timing") if isinstance(table, dict) else None
+        mode = timing.get("mode") if isinstance(timing, dict) else None
+    if mode in ("lockstep", "realtime"):
+        return str(mode)
+    return None
 
 
 def check_dbc(sidecar: dict[str, Any] | None, codec: Codec) -> None:
@@ -401,6 +481,83 @@ def _signals(codec: Codec, msg_id: int, data: bytes | None) -> dict[str, Any] | 
     return dataclasses.asdict(frame)
 
 
+#: Real time: how many decisions the re-run may reconstruct from the capture (each one found
+#: by re-running up to the first mismatch with the alternative).
+MAX_RECONSTRUCTIONS = 50
+#: How many decision points before a mismatch are tried (nearest first).
+_CANDIDATES = 6
+#: Mismatches listed in full in :attr:`RerunResult.mismatch_list`.
+MAX_LISTED = 200
+
+
+def decide_timing(
+    messages: Sequence[can.Message], period: float, codec: Codec | None = None
+) -> TimingDecision:
+    """Decide from a capture alone whether it was recorded in lockstep or in real time.
+
+    Real time: the sensor publishes on a clock, so its frames come a period apart (or whole
+    multiples, for missed deadlines), and the bus is idle most of the time between the
+    controller's answer and the next frame (at least 60 % of it, median). Lockstep: each frame
+    follows the answer to the last as fast as the machine goes (or faster than any sensor).
+    A real-time capture whose median spacing is not the configured period gives the rate.
+
+    Parameters
+    ----------
+    messages : sequence of can.Message
+        The capture.
+    period : float
+        The configured sensor period (s).
+    codec : Codec, optional
+        For the frame IDs (default: a new one on the default DBC).
+    """
+    codec = codec if codec is not None else Codec()
+    view = controller_view(messages, codec)
+    view.sort(key=lambda item: item[1].timestamp)
+    pos_id = codec.position_id
+    pos: list[float] = []
+    last_cmd: list[float] = []  # timestamp of the last command after each position frame
+    for _, m, is_cmd in view:
+        if not is_cmd and m.arbitration_id == pos_id:
+            pos.append(m.timestamp)
+            last_cmd.append(math.nan)
+        elif is_cmd and pos:
+            last_cmd[-1] = m.timestamp
+    if len(pos) < 10:
+        return TimingDecision("realtime", "auto", None, f"only {len(pos)} position frames")
+    spacing = [b - a for a, b in zip(pos, pos[1:], strict=False)]
+    good = sorted(d for d in spacing if d > 0)
+    if not good:
+        return TimingDecision("lockstep", "auto", None, "positions without time between them")
+    med = good[len(good) // 2]
+    # deviation from the nearest whole number of median spacings, relative to it
+    dev = sorted(abs(d / med - max(1, round(d / med))) for d in spacing)
+    jitter = dev[len(dev) // 2]
+    idle = sorted(
+        (b - c) / (b - a)
+        for a, b, c in zip(pos, pos[1:], last_cmd, strict=False)
+        if b > a and math.isfinite(c) and a <= c <= b
+    )
+    idle_m = idle[len(idle) // 2] if idle else math.nan
+    what = (
+        f"positions every {med * 1e3:.2f} ms (median; {100 * jitter:.1f} % off a whole number "
+        f"of that), the bus idle {100 * idle_m:.0f} % of the time after the answers"
+    )
+    if med < 0.5 * period:
+        return TimingDecision(
+            "lockstep", "auto", None, f"{what}: faster than the {period * 1e3:g} ms sensor"
+        )
+    # (a loaded machine's real-time run misses deadlines and publishes late: the spacing's
+    # jitter is only evidence; idling on the bus is what a lockstep run never does)
+    if idle_m >= 0.6 or (not math.isfinite(idle_m) and jitter <= 0.05):
+        rate = None
+        if abs(med / period - 1.0) > 0.05:
+            hz = 1.0 / med
+            rate = float(round(hz)) if abs(hz - round(hz)) <= 0.02 * hz else hz
+            what += f"; a {rate:g} Hz sensor, not the configured {1.0 / period:g} Hz"
+        return TimingDecision("realtime", "auto", rate, f"{what}: a sensor on a clock")
+    return TimingDecision("lockstep", "auto", None, f"{what}: paced by the machine")
+
+
 def rerun(
     messages: Sequence[can.Message],
     setup: RerunSetup,
@@ -408,6 +565,7 @@ def rerun(
     dbc_path: str | Path | None = None,
     sidecar: dict[str, Any] | None = None,
     tick_times: list[float] | None = None,
+    reconstruct: bool = True,
 ) -> RerunResult:
     """Re-run the controller on a log's frames and compare its commands with the log's.
 
@@ -424,6 +582,12 @@ def rerun(
     tick_times : list, optional
         If given, the wall time (s) of every input frame that made a tick is appended
         (benchmarks).
+    reconstruct : bool
+        Real time: where the re-run's commands differ from the log's, try the other timer
+        decision at the decision points just before (a frame handled before or after the
+        tick whose deadline it arrived near; a tick one deadline earlier or later than its
+        commands' timestamps suggest), keeping each one that makes the log's commands
+        match (:attr:`RerunResult.reconstructed`).
 
     Returns
     -------
@@ -444,6 +608,10 @@ def rerun(
         ids_of = drives_class(setup.drives.protocol)(setup.drives, lambda msg: None)
         ids_of.close()
     view = controller_view(messages, codec, ids_of)
+    if not setup.lockstep:
+        # real time: the bus order is the timestamps' (a node's own log holds what it
+        # received in the order it read it)
+        view.sort(key=lambda item: item[1].timestamp)
     pos_id = codec.position_id
     n_pos = sum(1 for _, m, is_cmd in view if not is_cmd and m.arbitration_id == pos_id)
     if n_pos == 0:
@@ -454,6 +622,101 @@ def rerun(
             + (f" (IDs seen: {shown}); recorded with another DBC?" if ids else "")
         )
 
+    def run(hints: dict[int, str], stop_early: bool, times: list[float] | None) -> _Run:
+        return _run_once(setup, codec.dbc_path, view, decoder, hints, stop_early, times)
+
+    hints: dict[int, str] = {}
+    found: list[dict[str, Any]] = []
+    if reconstruct and not setup.lockstep:
+        trial = run(hints, True, None)
+        for _ in range(MAX_RECONSTRUCTIONS):
+            if trial.first_bad is None:
+                break
+            better = None
+            for pos in reversed(trial.decisions_before(trial.first_bad, _CANDIDATES)):
+                for alt in trial.alternatives(pos):
+                    candidate = run({**hints, pos: alt}, True, None)
+                    if candidate.first_bad is None or candidate.first_bad > trial.first_bad:
+                        better = (pos, alt, candidate)
+                        break
+                if better is not None:
+                    break
+            if better is None:
+                break  # not a timer decision: the remaining mismatches stay
+            pos, alt, trial = better
+            hints[pos] = alt
+            found.append(trial.describe_hint(pos, alt))
+    final = run(hints, False, tick_times)
+    res = final.result
+    res.reconstructed = found
+    return res
+
+
+class _Run:
+    """One pass of the re-run loop: its result and what a reconstruction needs to know."""
+
+    def __init__(self, view: list[tuple[int, can.Message, bool]]) -> None:
+        self.view = view
+        self.result = RerunResult()
+        self.first_bad: int | None = None  # view position of the first mismatching frame
+        # view positions where a timer decision was made: input frames (handled before or
+        # after a tick) and recorded timer groups; with what the node saw there
+        self.points: list[int] = []
+        self.kind: dict[int, str] = {}  # "input" | "timer"
+        self.context: dict[int, tuple[float, float, float]] = {}  # (event, deadline, period)
+
+    def decisions_before(self, pos: int, n: int) -> list[int]:
+        """The last ``n`` decision points at or before view position ``pos``."""
+        import bisect
+
+        i = bisect.bisect_right(self.points, pos)
+        return self.points[max(0, i - n) : i]
+
+    def alternatives(self, pos: int) -> tuple[str, ...]:
+        if self.kind.get(pos) == "timer":
+            return ("skip:0", "skip:1", "skip:2", "skip:3")
+        return ("frame_first", "tick:0", "tick:1", "tick:2", "ticks:0,1")
+
+    def describe_hint(self, pos: int, alt: str) -> dict[str, Any]:
+        event, deadline, period = self.context.get(pos, (math.nan, math.nan, math.nan))
+        d_ms = (event - deadline) * 1e3
+        where = "before" if d_ms < 0 else "after"
+        if alt == "frame_first":
+            why = (
+                f"position frame arrived {abs(d_ms):.2f} ms {where} the timer deadline; "
+                "the capture shows it handled before the tick"
+            )
+        elif alt.startswith("tick"):
+            ticks = alt.split(":")[1].replace(",", " and ")
+            why = (
+                f"position frame arrived {abs(d_ms):.2f} ms {where} the timer deadline; "
+                f"the capture shows the tick of deadline +{ticks} first"
+            )
+        else:
+            why = (
+                f"timer tick's commands sent {d_ms:.2f} ms after its deadline (the node "
+                f"was late): the tick of deadline +{alt.split(':')[1]}"
+            )
+        index, msg, _ = self.view[pos]
+        return {
+            "log_index": index,
+            "timestamp": msg.timestamp,
+            "decision": alt,
+            "reason": why,
+        }
+
+
+def _run_once(
+    setup: RerunSetup,
+    dbc_path: Path,
+    view: list[tuple[int, can.Message, bool]],
+    decoder: Codec,
+    hints: dict[int, str],
+    stop_early: bool,
+    tick_times: list[float] | None,
+) -> _Run:
+    """One pass over the view on a new node (see :func:`rerun`)."""
+    codec = Codec(dbc_path)
     clock = ManualClock()  # the recorded timestamp of the frame being handled
     sent: list[can.Message] = []  # what the node sent since the last collect()
     # the node sends on a bus of its own (nobody else on the channel: a send costs little);
@@ -476,7 +739,7 @@ def rerun(
         )
         try:
             node.assume_drives_ready()
-            return _rerun(node, view, clock, sent, decoder, tick_times)
+            return _rerun(node, view, clock, sent, decoder, tick_times, hints, stop_early)
         finally:
             if node.drives is not None:
                 node.drives.close()
@@ -491,10 +754,15 @@ def _rerun(
     sent: list[can.Message],
     decoder: Codec,
     tick_times: list[float] | None = None,
-) -> RerunResult:
+    hints: dict[int, str] | None = None,
+    stop_early: bool = False,
+) -> _Run:
     """The re-run loop of :func:`rerun` on a ready node."""
+    hints = hints or {}
+    run = _Run(view)
     codec = node.codec
     pos_id = codec.position_id
+    period = node.period
     names = {fid: f"WheelCmd_{u.name}" for u, fid in codec.command_ids.items()}
     unit_of = {fid: u for u, fid in codec.command_ids.items()}
     if node.drives is not None:
@@ -502,12 +770,14 @@ def _rerun(
         names = {fid: name for fid, (_, name) in setpoints.items()}
         unit_of = {fid: DriveUnit(w) for fid, (w, _) in setpoints.items()}
     commands, _ = _controller_ids(codec, node.drives)
-    # produced, not yet matched: (tick, t, message)
-    queue: deque[tuple[int, float, can.Message]] = deque()
-    res = RerunResult()
+    # produced, not yet matched: (tick, t, message, origin view position)
+    queue: deque[tuple[int, float, can.Message, int]] = deque()
+    res = run.result
     # per wheel: sum of squared speed and angle differences, frames compared
     sq: dict[DriveUnit, list[float]] = {u: [0.0, 0.0, 0.0] for u in DriveUnit}
     last_tick_t = math.nan
+    origin = -1  # view position of the event being handled
+    diverged_at: int | None = None  # tick of the first mismatch (later ones follow from it)
 
     def collect() -> None:
         nonlocal last_tick_t
@@ -521,14 +791,30 @@ def _rerun(
             res.ticks += 1
             last_tick_t = t
             for m in produced:
-                queue.append((tick, t, m))
+                queue.append((tick, t, m, origin))
 
     def mismatch(
-        tick: int, t: float, index: int, ts: float, fid: int, exp: bytes | None, got: bytes | None
+        p: int,
+        tick: int,
+        t: float,
+        index: int,
+        ts: float,
+        fid: int,
+        exp: bytes | None,
+        got: bytes | None,
+        why: str,
     ) -> None:
+        nonlocal diverged_at
         res.mismatches += 1
-        if res.first_mismatch is None:
-            res.first_mismatch = FrameDiff(
+        if run.first_bad is None and p >= 0:
+            run.first_bad = p
+        if diverged_at is not None and why != "trailing":
+            why = f"follows the difference at tick {diverged_at} (the state diverged there)"
+        elif why not in ("trailing",):
+            diverged_at = tick
+        res.reasons[why] = res.reasons.get(why, 0) + 1
+        if len(res.mismatch_list) < MAX_LISTED or res.first_mismatch is None:
+            diff = FrameDiff(
                 tick,
                 t,
                 index,
@@ -539,7 +825,22 @@ def _rerun(
                 got,
                 _signals(decoder, fid, exp),
                 _signals(decoder, fid, got),
+                why,
             )
+            if res.first_mismatch is None:
+                res.first_mismatch = diff
+            if len(res.mismatch_list) < MAX_LISTED:
+                res.mismatch_list.append(diff)
+
+    def near_deadline() -> str:
+        """Why the first difference may be: the last frame's distance to its timer deadline."""
+        event, d = last_event
+        if node.lockstep or not math.isfinite(d):
+            return "the log's command differs"
+        return (
+            f"the log's command differs; the position frame before it arrived "
+            f"{(event - d) * 1e3:+.2f} ms from the timer deadline"
+        )
 
     wall0 = time.perf_counter()
     # the node's exit (ControllerNode.run with brake_on_exit): one last group of brake
@@ -547,57 +848,116 @@ def _rerun(
     n_units = len(commands)
     last_input = max((p for p, (_, _, is_cmd) in enumerate(view) if not is_cmd), default=-1)
     n_commands_left = sum(1 for _, _, is_cmd in view if is_cmd)
+    last_event = (math.nan, math.nan)  # (event time, deadline) of the last position frame
     for p, (index, msg, is_cmd) in enumerate(view):
+        if stop_early and run.first_bad is not None:
+            break
         ts = msg.timestamp
         if not is_cmd:
             clock.t = ts
+            origin = p
             if msg.arbitration_id == pos_id:
                 res.positions += 1
+                last_event = (ts, node._deadline if node._deadline is not None else math.nan)
+                d = node._deadline
+                if not node.lockstep and d is not None and ts >= d - 0.25 * period:
+                    # near or after its timer deadline: a decision a capture may show
+                    run.points.append(p)
+                    run.kind[p] = "input"
+                    run.context[p] = (ts, d, period)
+            hint = hints.get(p)
+            timer_first: bool | None = None
+            if hint is not None:
+                timer_first = False  # the hint says which ticks come first (if any)
+                if hint.startswith("ticks:"):  # consecutive deadlines: D, D + period, ...
+                    for _ in hint.split(":")[1].split(","):
+                        node.on_timer(skip=0)
+                        collect()
+                elif hint.startswith("tick:"):
+                    node.on_timer(skip=int(hint.split(":")[1]))
+                    collect()
             if tick_times is None:
-                node.handle(msg)
+                node.handle(msg, timer_first=timer_first)
             else:
                 t_in = time.perf_counter()
-                node.handle(msg)
+                node.handle(msg, timer_first=timer_first)
                 if sent:
                     tick_times.append(time.perf_counter() - t_in)
             collect()
             continue
         if not queue:
             clock.t = ts
+            origin = p
             if p > last_input and n_commands_left <= n_units and node.k is not None:
                 node.exit_commands()  # what the node sends when its loop ends
                 res.exit_brake = True
             else:
                 # a command nobody asked for: the node's timer ticked (sensor late)
-                node.on_timer()
+                if not node.lockstep and node._deadline is not None:
+                    run.points.append(p)
+                    run.kind[p] = "timer"
+                    run.context[p] = (ts, node._deadline, period)
+                hint = hints.get(p)
+                if node.lockstep:
+                    node.on_timer()
+                elif hint is not None:
+                    node.on_timer(skip=int(hint.split(":")[1]))
+                else:
+                    node.on_timer(at=ts)
                 res.timer_ticks += 1
             collect()
         n_commands_left -= 1
+        res.recorded += 1
         expected = bytes(msg.data)
         if not queue:
-            mismatch(-1, math.nan, index, ts, msg.arbitration_id, expected, None)
+            mismatch(
+                p,
+                -1,
+                math.nan,
+                index,
+                ts,
+                msg.arbitration_id,
+                expected,
+                None,
+                "in the log, not produced by the re-run",
+            )
             continue
-        tick, t, produced = queue.popleft()
+        tick, t, produced, _ = queue.popleft()
         res.commands += 1
         got = bytes(produced.data)
         same_id = produced.arbitration_id == msg.arbitration_id
         if same_id:
             sq[unit_of[msg.arbitration_id]][2] += 1
-        if not same_id or got != expected:
-            mismatch(tick, t, index, ts, msg.arbitration_id, expected, got)
+        if same_id and got == expected:
+            res.matched += 1
+        else:
+            mismatch(p, tick, t, index, ts, msg.arbitration_id, expected, got, near_deadline())
             if same_id:
                 _accumulate(
                     sq[unit_of[msg.arbitration_id]], decoder, msg.arbitration_id, expected, got
                 )
     res.elapsed_s = time.perf_counter() - wall0
+    if stop_early and run.first_bad is not None:
+        return run
     # the log may end before the last tick's commands were recorded
-    res.trailing = sum(1 for tick, t, _ in queue if t == last_tick_t)
-    for tick, t, produced in queue:
+    res.trailing = sum(1 for tick, t, _, _ in queue if t == last_tick_t)
+    for tick, t, produced, _ in queue:
         if t != last_tick_t:
-            mismatch(tick, t, -1, math.nan, produced.arbitration_id, None, bytes(produced.data))
+            mismatch(
+                -1,
+                tick,
+                t,
+                -1,
+                math.nan,
+                produced.arbitration_id,
+                None,
+                bytes(produced.data),
+                "produced by the re-run, not in the log",
+            )
     res.position_rejected = node.position_rejected
     res.late_frames = node.late_frames
     res.ticks_per_s = res.ticks / res.elapsed_s if res.elapsed_s > 0 else math.inf
+    res.bit_exact = res.matched / res.recorded if res.recorded else 1.0
     res.rms = {
         u.name: {
             "speed": math.sqrt(sq[u][0] / sq[u][2]) if sq[u][2] else math.nan,
@@ -605,7 +965,7 @@ def _rerun(
         }
         for u in DriveUnit
     }
-    return res
+    return run
 
 
 def _accumulate(

@@ -18,9 +18,14 @@ Figures per scenario (``hilbridge scenarios --json``):
   since no command can be sent), None where the robot should keep going;
 * ``recovery_s``: from the end of the fault to TRACKING;
 * ``rms_after_recovery``: RMS of the true position error against the controller's reference
-  (its own sensor time base, which pauses while it is stopped), from ``settle`` s after
+  (its reference time: with ``trajectory.on_stop = "hold"`` it stands still while the
+  robot is stopped, and goes on from where the robot stopped), from ``settle`` s after
   recovery (for a fault lasting to the end: ``settle`` s after it starts) to the end, and
   ``rms_limit`` = ``rms_factor`` x the fault-free run's RMS over the same kind of window;
+* ``error_recovery_s``: from the end of the fault to the last time the true error (against
+  the controller's reference) exceeds ``rms_factor`` x the fault-free run's ``rms_ss``
+  (t >= 10 s); None for a fault lasting to the end, or when the error is not back by the
+  end of the run;
 * ``invalid_commands``: wheel commands sent that were non-finite or outside the DBC range
   (decoded from the wire), which must be 0 everywhere.
 """
@@ -161,6 +166,16 @@ SCENARIOS: tuple[Scenario, ...] = (
         "sensor_loss",
         "localisation sensor silent for 1 s",
         sensor_silent=True,
+        should_stop=True,
+        detect=("stop",),
+        event=True,
+        judge_rms=False,
+    ),
+    Scenario(
+        "sensor_outage",
+        "localisation sensor silent for 0.5 s (hold: the path resumes where the robot stopped)",
+        sensor_silent=True,
+        duration=0.5,
         should_stop=True,
         detect=("stop",),
         event=True,
@@ -326,6 +341,7 @@ class ScenarioResult:
     recovery_s: float | None
     rms_after_recovery: float | None
     rms_limit: float | None
+    error_recovery_s: float | None
     invalid_commands: int
     safe_stops: int
     final_state: str
@@ -343,6 +359,7 @@ class ScenarioResult:
             "recovery_s": _round(self.recovery_s),
             "rms_after_recovery": _round(self.rms_after_recovery, 6),
             "rms_limit": _round(self.rms_limit, 6),
+            "error_recovery_s": _round(self.error_recovery_s),
             "invalid_commands": self.invalid_commands,
             "safe_stops": self.safe_stops,
             "final_state": self.final_state,
@@ -481,7 +498,7 @@ def _simulate(
         cfg.noise,
         cfg.controller.geometry,
         lockstep=True,  # commands take effect from the start of the period they answer
-        record=True,
+        record=n_periods + 1,
         clock=clock,
         rate_hz=cfg.controller.rate_hz,
     )
@@ -514,7 +531,8 @@ def _simulate(
                     while ctrl.poll(0):
                         pass
             max_pending = max(max_pending, sum(f.pending for f in opened))
-            t_ctrl.append(ctrl.k_core * period if ctrl.k_core >= 0 else math.nan)
+            out = ctrl.last_out
+            t_ctrl.append(out.t_ref if out is not None else math.nan)
             # RobotNode.step_lockstep waits (wall time) for the controller's answer, which
             # a single-threaded driver cannot give: the same cycle, controller polled between
             robot.collect(0.0)
@@ -554,6 +572,32 @@ def _rms_window(trace: _Trace, cfg: SuiteConfig, t0: float, t1: float) -> float:
         total += (sample.x - ref[0]) ** 2 + (sample.y - ref[1]) ** 2
         n += 1
     return math.sqrt(total / n) if n else math.nan
+
+
+def _errors(trace: _Trace, cfg: SuiteConfig) -> list[tuple[float, float]]:
+    """``(t, |true position - reference at the controller's time|)`` per robot sample."""
+    traj = make_trajectory(cfg.controller.trajectory)
+    out = []
+    for sample, t_c in zip(trace.robot.samples, trace.t_ctrl, strict=False):
+        if math.isfinite(t_c):
+            ref = traj.ref(t_c)
+            out.append((sample.t, math.hypot(sample.x - ref[0], sample.y - ref[1])))
+    return out
+
+
+def _error_recovery(trace: _Trace, cfg: SuiteConfig, base: _Trace) -> float | None:
+    """Fault end -> last true error above ``rms_factor`` x the fault-free ``rms_ss`` (s)."""
+    if math.isinf(trace.fault_stop):
+        return None
+    limit = cfg.rms_factor * _rms_window(base, cfg, min(10.0, cfg.start), base.end)
+    errors = [(t, e) for t, e in _errors(trace, cfg) if t >= trace.fault_stop]
+    if not errors or not errors[-1][1] <= limit:
+        return None  # not back within the run
+    last = trace.fault_stop
+    for t, e in errors:
+        if not e <= limit:
+            last = t
+    return max(0.0, last - trace.fault_stop)
 
 
 def _transitions(trace: _Trace) -> list[Any]:
@@ -720,6 +764,7 @@ def run_scenario(
         recovery_s=recovery,
         rms_after_recovery=rms if math.isfinite(rms) else None,
         rms_limit=limit if scn.judge_rms else None,
+        error_recovery_s=_error_recovery(trace, cfg, base),
         invalid_commands=trace.watch.invalid,
         safe_stops=len(stops),
         final_state=ctrl.safety.state.name,
@@ -779,13 +824,15 @@ def format_table(results: Sequence[ScenarioResult], baseline_rms: float) -> str:
 
     head = (
         f"{'scenario':<17} {'injected':>8} {'detected':>8} {'t_stop_s':>8} "
-        f"{'recov_s':>7} {'rms_mm':>7} {'lim_mm':>6} {'stops':>5} {'final':<9} result"
+        f"{'recov_s':>7} {'err_rec_s':>9} {'rms_mm':>7} {'lim_mm':>6} {'stops':>5} "
+        f"{'final':<9} result"
     )
     lines = [head, "-" * len(head)]
     for r in results:
         lines.append(
             f"{r.scenario:<17} {r.injected:>8} {r.detected:>8} "
             f"{num(r.time_to_safe_stop_s, '.3f'):>8} {num(r.recovery_s, '.3f'):>7} "
+            f"{num(r.error_recovery_s, '.2f'):>9} "
             f"{mm(r.rms_after_recovery):>7} {mm(r.rms_limit):>6} "
             f"{r.safe_stops:>5} {r.final_state:<9} "
             f"{'PASS' if r.passed else 'FAIL: ' + '; '.join(r.failures)}"

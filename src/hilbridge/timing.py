@@ -1,20 +1,24 @@
-"""Real-time helpers: an absolute-deadline ticker and latency / jitter / overrun statistics.
+"""Real-time helpers: deadlines, latency statistics, garbage collection out of the loop.
 
 The ticker schedules tick ``k`` at ``t0 + k * period`` (absolute deadlines), so work done
 inside a tick does not push later ticks back (no sleep-after-work drift). Statistics keep a
-bounded window of samples (memory does not grow with run length) plus exact running
-counters.
+bounded, preallocated window of samples (memory does not grow with run length) plus exact
+running counters. :class:`QuietGc` keeps the garbage collector's pauses out of the ticks.
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 Clock = Callable[[], float]
 
@@ -51,6 +55,9 @@ class DeadlineTicker:
         Monotonic clock returning seconds (default :func:`time.monotonic`).
     start : float, optional
         Time of tick 0 (s, on ``clock``); default: now.
+    sleep : callable, optional
+        ``sleep(seconds)`` used to wait for a deadline instead of ``time.sleep`` (or the stop
+        event's ``wait``): with a simulated ``clock`` it advances that clock (tests).
 
     Notes
     -----
@@ -59,11 +66,18 @@ class DeadlineTicker:
     up with the present, not replay the past.
     """
 
-    def __init__(self, period: float, clock: Clock = time.monotonic, start: float | None = None):
+    def __init__(
+        self,
+        period: float,
+        clock: Clock = time.monotonic,
+        start: float | None = None,
+        sleep: Callable[[float], None] | None = None,
+    ):
         if not (period > 0 and math.isfinite(period)):
             raise ValueError(f"period: must be > 0 and finite, got {period}")
         self.period = period
         self.clock = clock
+        self.sleep = sleep
         self.t0 = clock() if start is None else start
         self.k = 0
         self.missed = 0
@@ -81,7 +95,11 @@ class DeadlineTicker:
         deadline = self.deadline
         remaining = deadline - self.clock()
         if remaining > 0:
-            if stop is not None:
+            if self.sleep is not None:
+                self.sleep(remaining)
+                if stop is not None and stop.is_set():
+                    return None
+            elif stop is not None:
                 if stop.wait(remaining):
                     return None
             else:
@@ -166,8 +184,13 @@ class LatencyStats:
     ) -> None:
         if not budget > 0:  # also refuses NaN, which would make every tick an overrun
             raise ValueError(f"budget: must be > 0 s, got {budget}")
+        if not (isinstance(window, int) and window >= 1):
+            raise ValueError(f"window: must be an integer >= 1, got {window!r}")
         self.budget = budget
-        self.samples: deque[float] = deque(maxlen=window)
+        # a preallocated ring (written in place: recording keeps no Python object)
+        self._ring = np.zeros(window)
+        self._ring_mv: Any = memoryview(self._ring)  # type: ignore[arg-type]  # float items
+        self.window = window
         self.count = 0
         self.overruns = 0
         self.max = 0.0
@@ -181,7 +204,7 @@ class LatencyStats:
 
     def record(self, latency: float) -> bool:
         """Record one tick's latency (s); return True if it was an overrun."""
-        self.samples.append(latency)
+        self._ring_mv[self.count % self.window] = latency
         self.count += 1
         self._sum += latency
         self.last = latency
@@ -206,9 +229,18 @@ class LatencyStats:
                 self._suppressed += 1
         return True
 
+    @property
+    def samples(self) -> NDArray[np.float64]:
+        """The latencies in the window (s), oldest first (a copy)."""
+        n = min(self.count, self.window)
+        if self.count <= self.window:
+            return self._ring[:n].copy()
+        i = self.count % self.window
+        return np.concatenate((self._ring[i:], self._ring[:i]))
+
     def summary(self) -> StatsSummary:
         """Percentiles over the window; count, max, mean and overruns over the whole run."""
-        values = sorted(self.samples)
+        values = sorted(self.samples.tolist())
         n = len(values)
         if n:
             mean_w = sum(values) / n
@@ -247,3 +279,171 @@ class RateLimitedLog:
             self._last[key] = now
         else:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
+
+
+def sensor_periods(counter_step: int, elapsed: float, period: float, modulo: int = 16) -> int:
+    """Sensor periods between two position frames, from their counter step and time apart.
+
+    The E2E counter counts the frames the sensor produced (a frame it could not send, or
+    that was lost, still used up its counter), modulo ``modulo``; the time between the two
+    frames' receive timestamps tells how many times the counter wrapped: the result is the
+    step ``counter_step + modulo * m`` nearest ``elapsed / period``. The counter decides
+    within half its range (a frame delayed on its way, however late, keeps its index); time
+    only unwraps it. (A sensor that fell silent does not advance its counter: its silence is
+    then counted to within half the counter's range.)
+
+    Parameters
+    ----------
+    counter_step : int
+        ``(counter - previous counter) % modulo``, 1 .. ``modulo - 1``.
+    elapsed : float
+        Time between the two frames' receptions (s); non-finite or negative: the counter
+        alone.
+    period : float
+        Sensor period (s).
+    modulo : int
+        Counter modulo.
+
+    Returns
+    -------
+    int
+        Periods from the previous frame to this one, >= 1.
+    """
+    step = counter_step % modulo or modulo
+    if not (math.isfinite(elapsed) and elapsed >= 0.0):
+        return step  # no usable time (none, or timestamps going back): the counter alone
+    m = max(0, round((elapsed / period - step) / modulo))
+    return step + modulo * m
+
+
+@dataclass
+class GcPauses:
+    """Garbage collections of this process and how long each stopped it (``gc.callbacks``).
+
+    Attributes
+    ----------
+    count : int
+        Collections seen.
+    max_s, total_s : float
+        Longest and summed duration (s).
+    by_generation : list of int
+        Collections per generation (0, 1, 2).
+    """
+
+    count: int = 0
+    max_s: float = 0.0
+    total_s: float = 0.0
+    by_generation: list[int] = field(default_factory=lambda: [0, 0, 0])
+    _t0: float = 0.0
+
+    def __call__(self, phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter()
+            return
+        d = time.perf_counter() - self._t0
+        self.count += 1
+        self.total_s += d
+        if d > self.max_s:
+            self.max_s = d
+        g = info.get("generation", 0)
+        if 0 <= g < 3:
+            self.by_generation[g] += 1
+
+    def start(self) -> GcPauses:
+        """Start measuring (adds this object to ``gc.callbacks``)."""
+        if self not in gc.callbacks:
+            gc.callbacks.append(self)
+        return self
+
+    def stop(self) -> None:
+        """Stop measuring."""
+        if self in gc.callbacks:
+            gc.callbacks.remove(self)
+
+    def as_dict(self) -> dict[str, float | int]:
+        """Flat dict for JSON output."""
+        return {
+            "gc_collections": self.count,
+            "gc_pause_max_ms": round(self.max_s * 1e3, 4),
+            "gc_pause_total_ms": round(self.total_s * 1e3, 4),
+        }
+
+
+class QuietGc:
+    """Keeps garbage collection out of the control loop.
+
+    :meth:`start` (once start-up is done) collects everything, freezes what exists
+    (``gc.freeze()``: never scanned again) and turns automatic collection off, so no
+    collection can start inside a tick. The loop calls :meth:`quiet_point` when a tick's work
+    is done and the node waits for its next frame: at most once every ``interval`` s it runs
+    a collection there (of the young generations, or a full one every ``full_every``-th
+    time), which finds the few objects created since (the nodes' ticks create none that
+    survive). :meth:`stop` turns automatic collection back on. Every collection's pause is
+    measured in :attr:`pauses`.
+
+    Parameters
+    ----------
+    interval : float
+        Seconds between two collections at quiet points.
+    full_every : int
+        Every so many quiet collections is a full one (generation 2); the others collect
+        generations 0 and 1.
+    clock : callable
+        Monotonic clock (s) of ``interval``.
+    """
+
+    def __init__(
+        self, interval: float = 1.0, full_every: int = 10, clock: Clock = time.monotonic
+    ) -> None:
+        if not (interval > 0 and math.isfinite(interval)):
+            raise ValueError(f"interval: must be > 0 and finite, got {interval}")
+        if not (isinstance(full_every, int) and full_every >= 1):
+            raise ValueError(f"full_every: must be an integer >= 1, got {full_every!r}")
+        self.interval = interval
+        self.full_every = full_every
+        self.clock = clock
+        self.pauses = GcPauses()
+        self.quiet_collections = 0
+        self.active = False
+        self._was_enabled = True
+        self._next = math.inf
+
+    def start(self) -> QuietGc:
+        """Collect, freeze, disable automatic collection (idempotent)."""
+        if self.active:
+            return self
+        self._was_enabled = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        self.pauses.start()  # (the start-up collection above is not in the loop)
+        self.active = True
+        self._next = self.clock() + self.interval
+        return self
+
+    def quiet_point(self) -> None:
+        """The loop has nothing to do until its next frame: collect here if one is due."""
+        if not self.active:
+            return
+        now = self.clock()
+        if now < self._next:
+            return
+        self._next = now + self.interval
+        self.quiet_collections += 1
+        gc.collect(2 if self.quiet_collections % self.full_every == 0 else 1)
+
+    def stop(self) -> None:
+        """Automatic collection back on (as it was), frozen objects back in the heap."""
+        if not self.active:
+            return
+        self.active = False
+        gc.unfreeze()
+        if self._was_enabled:
+            gc.enable()
+        self.pauses.stop()
+
+    def __enter__(self) -> QuietGc:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -190,3 +190,38 @@ def test_an_interrupted_run_says_so() -> None:
     }
     assert "INTERRUPTED" not in _text_summary({**summary, "interrupted": False})
     assert "INTERRUPTED (SIGINT/SIGTERM)" in _text_summary({**summary, "interrupted": True})
+
+
+def test_a_run_that_ends_normally_is_not_a_fault(
+    channel: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Its duration over: it says so, and a run that tracked to its end ends TRACKING."""
+    args = ["demo", "--lockstep", "--duration", "3", "--json", "--no-plot"]
+    rc = main([*args, "--interface", "virtual", "--channel", channel])
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert s["stopped_by"] == "duration" and s["interrupted"] is False
+    assert s["controller_state"] == "TRACKING" and s["controller_stopped_by"] == "max_ticks"
+    assert s["safe_stops"] == 0
+
+
+def test_sigint_says_interrupted(channel: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """Ctrl-C: the run ends cleanly, with "interrupted" in the summary."""
+    import os
+    import signal
+    import threading
+
+    previous = signal.getsignal(signal.SIGINT)
+    timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
+    try:
+        timer.start()
+        args = ["demo", "--realtime", "--duration", "60", "--json", "--no-plot"]
+        rc = main([*args, "--interface", "virtual", "--channel", channel])
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert s["stopped_by"] == "interrupted" and s["interrupted"] is True
+    assert s["controller_stopped_by"] == "stop"
+    assert 0 < s["sim_s"] < 60

@@ -7,7 +7,13 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hilbridge.core.params import ControllerParams, Limits, ObserverParams, PrefilterParams
+from hilbridge.core.params import (
+    ControllerParams,
+    Limits,
+    ObserverParams,
+    PrefilterParams,
+    TrajectorySpec,
+)
 from hilbridge.core.pipeline import ControllerCore, TickOutput
 
 LIM = Limits(wheel_speed_max=3.0, steer_angle_max=1.2, steer_rate_max=5.0, omega_max=2.0)
@@ -114,7 +120,14 @@ def test_first_tick_starts_compensator_at_zeta0() -> None:
 
 
 def test_stop_holds_model_still_then_resumes() -> None:
-    core = ControllerCore(ControllerParams(prefilter=PrefilterParams(model="none")))
+    # the stop model of on_stop="catch_up" (a standstill); "hold" brakes the model instead:
+    # tests/core/test_pipeline_hold.py
+    core = ControllerCore(
+        ControllerParams(
+            prefilter=PrefilterParams(model="none"),
+            trajectory=TrajectorySpec(on_stop="catch_up"),
+        )
+    )
     for k in range(50):
         core.step(k * 0.01, 3.0 + 0.01 * k, 1.0)
     before = core.step(0.5, 3.5, 1.0)
@@ -180,7 +193,13 @@ def test_repeated_time_stamp_keeps_the_state() -> None:
 def test_stop_at_the_last_tick_time_keeps_the_last_correction() -> None:
     """The node stops at the time of its last tick; the measurement of that tick must stay in
     the model, so a robot standing where it was last measured is no innovation."""
-    core = ControllerCore(ControllerParams(prefilter=PrefilterParams(model="none")))
+    # (the standstill stop model of on_stop="catch_up"; "hold" brakes the model)
+    core = ControllerCore(
+        ControllerParams(
+            prefilter=PrefilterParams(model="none"),
+            trajectory=TrajectorySpec(on_stop="catch_up"),
+        )
+    )
     x = y = 0.0
     for k in range(51):
         x, y = 3.0 + 0.02 * k, 1.0 + 0.001 * k * k  # not what the model predicts

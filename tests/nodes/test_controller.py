@@ -143,12 +143,14 @@ def test_silent_sensor_real_time_safe_stop_zero_commands(
     end_state: list[ControllerState] = []
 
     def script(r: RobotNode) -> None:
-        if r.k == 60:
+        # (">=": on a loaded machine the robot may miss the deadline of any one frame)
+        if r.k >= 60 and "silent" not in marks:
             r.sensor_fault = "silent"
             marks["silent"] = time.monotonic()
-        elif r.k == 90:
+        elif r.k >= 90 and "back" not in marks:
             r.sensor_fault = None
-        elif r.k == 129:
+            marks["back"] = time.monotonic()
+        elif r.k >= 129 and not end_state:
             end_state.append(node.state)
 
     try:

@@ -355,14 +355,24 @@ def timing_mode(args: argparse.Namespace, config: Config, bus: dict[str, Any]) -
     return str(mode)
 
 
-def install_stop_handlers(stop: threading.Event) -> threading.Event:
+class StopSignal(threading.Event):
+    """Set by SIGINT / SIGTERM (:func:`install_stop_handlers`); ``name`` says which."""
+
+    name: str | None = None  # "interrupted" (SIGINT) or "terminated" (SIGTERM)
+
+
+def install_stop_handlers(stop: threading.Event) -> StopSignal:
     """SIGINT / SIGTERM set ``stop``: the loops finish their period and exit cleanly.
 
-    Returns an event that is set only by such a signal (``stop`` may be set by the run).
+    Returns an event that is set only by such a signal (``stop`` may be set by the run);
+    its ``name`` is ``"interrupted"`` (SIGINT) or ``"terminated"`` (SIGTERM), what the
+    summaries' ``stopped_by`` then says.
     """
-    interrupted = threading.Event()
+    interrupted = StopSignal()
 
     def handler(signum: int, frame: object) -> None:
+        if interrupted.name is None:
+            interrupted.name = "interrupted" if signum == signal.SIGINT else "terminated"
         interrupted.set()
         stop.set()
 

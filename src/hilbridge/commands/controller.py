@@ -57,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
     config = common.load_run_config(args)
 
     from hilbridge.nodes.controller import ControllerNode
+    from hilbridge.timing import QuietGc
     from hilbridge.transport import describe
 
     common.check_options(args)
@@ -66,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     applied = apply_timing(config.timing)
     stop = threading.Event()
     interrupted = common.install_stop_handlers(stop)
+    quiet = QuietGc()
     with common.node_io(args, config, "controller", kwargs, mode, reopen=True) as io:
         node = ControllerNode(
             io.bus,
@@ -77,9 +79,14 @@ def run(args: argparse.Namespace) -> int:
             budget=None if args.budget_ms is None else args.budget_ms / 1e3,
             lockstep_timeout=args.lockstep_timeout,
             drives=config.drives,
+            quiet_gc=quiet,
         )
         startup = time.perf_counter() - t_start
-        summary = node.run(stop, duration=args.duration)
+        quiet.start()  # start-up frozen; collections only after ticks from here
+        try:
+            summary = node.run(stop, duration=args.duration)
+        finally:
+            quiet.stop()
     status = io.status
     summary.update(
         {
@@ -88,7 +95,9 @@ def run(args: argparse.Namespace) -> int:
             "trajectory": config.controller.trajectory.kind,
             "startup_s": startup,
             "timing_applied": applied,
+            **quiet.pauses.as_dict(),
             "interrupted": interrupted.is_set(),
+            **({"stopped_by": interrupted.name} if interrupted.is_set() else {}),
             "log": args.log,
         }
     )

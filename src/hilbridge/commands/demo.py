@@ -57,6 +57,13 @@ def add_subparser(subparsers: Any) -> None:
     )
     p.add_argument("--no-plot", action="store_true", help="skip the PNG (and matplotlib)")
     add_quiet_argument(p)
+    p.add_argument(
+        "--outage",
+        metavar="START:DURATION",
+        default=None,
+        help="the localisation sensor falls silent for DURATION s from START s, e.g. 12:0.5 "
+        "(default: none)",
+    )
     p.set_defaults(func=run)
 
 
@@ -107,6 +114,17 @@ def run(args: argparse.Namespace) -> int:
     budget = None if args.budget_ms is None else args.budget_ms / 1e3
     # the observed bus load is a fraction of the bus's own bit rate (flag, else [bus])
     bitrate = int(bus.get("bitrate") or config.bus.bitrate)
+    outage = None
+    if args.outage is not None:
+        try:
+            start, length = (float(v) for v in args.outage.split(":"))
+        except ValueError:
+            raise CommandError(
+                f"--outage: want START:DURATION in s (e.g. 12:0.5), got {args.outage!r}"
+            ) from None
+        if not (math.isfinite(start) and start >= 0 and math.isfinite(length) and length > 0):
+            raise CommandError(f"--outage: want START >= 0 and DURATION > 0 s, got {args.outage!r}")
+        outage = (start, length)
     cfg = RunConfig(
         controller=config.controller,
         safety=config.safety,
@@ -118,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep=mode == "lockstep",
         bus=bus,
         budget=budget,
+        outage=outage,
         drives=config.drives,
     )
     out = Path(args.out)
@@ -192,6 +211,8 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             warn("demo", f"--out {out}: cannot write the plot: {exc}")
             status = 1
+    # a normal end is not a fault: the run's duration was over, or the user stopped it
+    summary["stopped_by"] = interrupted.name if interrupted.is_set() else "duration"
     if args.json:
         print_json(summary)
     else:

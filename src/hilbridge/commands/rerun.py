@@ -5,7 +5,18 @@ controller (the node's own code, same time base and safety handling); the wheel 
 frames it produces are compared byte for byte with the recorded ones. With the recorded
 controller and configuration (read from the sidecar ``LOG.json``) a lockstep run matches
 bit for bit. ``--controller`` / ``--config`` / ``--set`` give an open-loop comparison
-instead: the RMS difference of the wheel speeds and angles.
+instead: the RMS difference of the wheel speeds and angles. A capture without a sidecar
+(``candump -L``, python-can's logger) is re-run with the defaults, or with the run's
+configuration from ``--config`` / ``--set``.
+
+Timing (``--timing``): a lockstep run is re-run on sensor time; a real-time run with the
+controller's timer decisions reconstructed from the capture (the command frames sent
+without a new position frame are the timer's ticks, their timestamps its clock; where the
+re-run's commands differ, the other decision at the frame or tick just before is tried).
+``auto`` (default): the sidecar's mode, else decided from the capture (said in the
+output): real time when the bus idles between the controller's answers and the next
+position frame (a real-time capture at another rate re-runs at that rate), lockstep
+otherwise. Every remaining mismatch is listed with its reason.
 
 Exit status: 0 when every command matches (or in an open-loop comparison), 1 on
 mismatches, 2 when the log cannot be re-run.
@@ -64,6 +75,13 @@ def add_subparser(subparsers: Any) -> None:
         help="use a sidecar that does not match the log (another run's, another schema, a "
         "capture with other traffic) instead of refusing it",
     )
+    p.add_argument(
+        "--timing",
+        choices=("auto", "lockstep", "realtime"),
+        default="auto",
+        help="how the log was timed (default auto: the sidecar's mode, else decided from "
+        "the capture)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_config_arguments(p)
     p.set_defaults(func=run)
@@ -73,9 +91,17 @@ def run(args: argparse.Namespace) -> int:
     """Re-run ``args.log``; see the module docstring for the exit status."""
     import dataclasses
 
-    from hilbridge.config import config_from_args
-    from hilbridge.logs import load_sidecar
-    from hilbridge.rerun import RerunError, RerunSetup, rerun, setup_from_sidecar
+    from hilbridge.config import Config, apply_overrides, config_from_args, load_config
+    from hilbridge.logs import LogError, load_sidecar, read_log
+    from hilbridge.rerun import (
+        RerunError,
+        RerunSetup,
+        TimingDecision,
+        decide_timing,
+        rerun,
+        setup_from_sidecar,
+        sidecar_timing,
+    )
 
     contents = read_log_arg(args, "re-run")
     if not contents.complete and contents.problem:
@@ -86,22 +112,60 @@ def run(args: argparse.Namespace) -> int:
     check_sidecar_arg("rerun", args, contents, sidecar)
     try:
         recorded = setup_from_sidecar(sidecar)
+        recorded_timing = sidecar_timing(sidecar)
     except RerunError as exc:
         raise RerunError(f"{args.log}: {exc}") from exc
 
+    given = bool(args.config or args.config_set)
+    config = config_from_args(args) if given else None
+    if config is not None and sidecar is None:
+        # a capture without a sidecar: the options say what the recorded run was
+        recorded = RerunSetup(config.controller, config.safety, False, "--config")
+
+    # timing: the option, else the sidecar's, else decided from the capture
+    if args.timing != "auto":
+        timing = TimingDecision(args.timing, "option", None, "--timing " + args.timing)
+    elif recorded_timing is not None:
+        timing = TimingDecision(recorded_timing, "sidecar", None, "the log's sidecar")
+    else:
+        timing = decide_timing(contents.messages, 1.0 / recorded.params.rate_hz)
+    lockstep = timing.mode == "lockstep"
+    rate_given = any(
+        s.replace(" ", "").startswith("controller.rate_hz=") for s in args.config_set or ()
+    )
+    if timing.rate_hz is not None and sidecar is None and not rate_given:
+        base = load_config(args.config) if args.config else Config()
+        rated = apply_overrides(base, **{"controller.rate_hz": timing.rate_hz})
+        recorded = RerunSetup(rated.controller, rated.safety, lockstep, "capture")
+    recorded = dataclasses.replace(recorded, lockstep=lockstep)
+
     setup = recorded
-    if args.config or args.config_set:
-        config = config_from_args(args)
-        setup = RerunSetup(config.controller, config.safety, recorded.lockstep, "--config")
+    if config is not None and sidecar is not None:
+        setup = RerunSetup(config.controller, config.safety, lockstep, "--config")
     if args.controller is not None:
         params = dataclasses.replace(setup.params, controller=args.controller)
-        setup = RerunSetup(params, setup.safety, setup.lockstep, setup.source)
+        setup = dataclasses.replace(setup, params=params)
     exact = setup.params == recorded.params and setup.safety == recorded.safety
 
     try:
         result = rerun(contents.messages, setup, dbc_path=args.dbc, sidecar=sidecar)
+        if timing.source == "auto" and exact and result.bit_exact < 0.999:
+            # the evidence was not clear enough: the other timing, if it matches better
+            other = dataclasses.replace(setup, lockstep=not lockstep)
+            second = rerun(contents.messages, other, dbc_path=args.dbc, sidecar=sidecar)
+            if second.bit_exact > result.bit_exact:
+                timing = TimingDecision(
+                    "lockstep" if not lockstep else "realtime",
+                    "auto",
+                    None,
+                    f"{timing.evidence}; but re-run as {timing.mode} only "
+                    f"{100 * result.bit_exact:.2f} % of the commands matched, and "
+                    f"{100 * second.bit_exact:.2f} % the other way",
+                )
+                result, setup = second, other
     except HilbridgeError as exc:  # a DBC that cannot be used, or not the log's
         raise CommandError(f"{args.log}: {exc}") from exc
+    result.timing = timing
 
     out: dict[str, Any] = {
         "log": str(args.log),
@@ -111,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
         "parameters": setup.source,
         "lockstep": setup.lockstep,
         "complete": contents.complete,
+        "bit_exact_pct": 100.0 * result.bit_exact,
         **result.as_dict(),
     }
     if args.json:
@@ -123,15 +188,29 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _text(out: dict[str, Any], result: Any) -> str:
+    timing = result.timing
     lines = [
         f"hilbridge rerun {out['log']}: {out['mode']} comparison, controller "
         f"{out['controller']} (recorded {out['recorded_controller']}), parameters from "
         f"{out['parameters']}, {'lockstep' if out['lockstep'] else 'real-time'} time base",
+    ]
+    if timing is not None:
+        lines.append(f"  timing {timing.mode} ({timing.source}: {timing.evidence})")
+    lines += [
         f"  {result.ticks} ticks ({result.positions} position frames, "
         f"{result.position_rejected} rejected, {result.timer_ticks} timer ticks) at "
         f"{result.ticks_per_s:.0f} ticks/s",
-        f"  {result.commands} command frames compared: {result.mismatches} mismatches",
+        f"  {result.commands} command frames compared: {result.mismatches} mismatches; "
+        f"{result.matched} of {result.recorded} recorded commands bit-exact "
+        f"({100 * result.bit_exact:.3f} %)",
     ]
+    if result.reconstructed:
+        lines.append(
+            f"  {len(result.reconstructed)} timer decisions reconstructed from the capture, "
+            f"e.g. {result.reconstructed[0]['reason']}"
+        )
+    for why, n in sorted(result.reasons.items(), key=lambda kv: -kv[1]):
+        lines.append(f"  {n} mismatches: {why}")
     if out["mode"] == "open_loop" or result.mismatches:
         rms = ", ".join(
             f"{w} {v['speed'] * 1e3:.1f} mm/s {v['angle'] * 1e3:.1f} mrad"

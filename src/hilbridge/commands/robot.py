@@ -55,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
 
     from hilbridge.core.trajectory import make_trajectory
     from hilbridge.nodes.robot import RobotNode
+    from hilbridge.timing import QuietGc
     from hilbridge.transport import describe
 
     common.check_options(args)
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     wait = args.wait_controller if args.wait_controller is not None else (10.0 if lockstep else 0.0)
     stop = threading.Event()
     interrupted = common.install_stop_handlers(stop)
+    quiet = QuietGc()
     with common.node_io(args, config, "robot", kwargs, mode) as io:
         node = RobotNode(
             io.bus,
@@ -81,8 +83,13 @@ def run(args: argparse.Namespace) -> int:
             drives=config.drives,
             model_error=config.model_error,
             rate_hz=config.controller.rate_hz,
+            quiet_gc=quiet,
         )
-        summary = node.run(stop, duration=args.duration)
+        quiet.start()  # start-up frozen; collections only at quiet points from here
+        try:
+            summary = node.run(stop, duration=args.duration)
+        finally:
+            quiet.stop()
     status = io.status
     summary.update(
         {
@@ -93,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
             "seed": config.noise.seed,
             "ideal_drives": config.drive.ideal,
             "controller_seen": node.controller_seen,
+            **quiet.pauses.as_dict(),
             "interrupted": interrupted.is_set(),
+            **({"stopped_by": interrupted.name} if interrupted.is_set() else {}),
             "log": args.log,
         }
     )

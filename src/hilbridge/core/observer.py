@@ -111,25 +111,47 @@ class RobustObserver:
         self._px_pred = 0.0  # predicted position at the current sample (m)
         self._py_pred = 0.0
         self._t = 0.0
+        self._t_gain = 0.0  # time origin of the gain schedule (15)
         # gain (15) constants, looked up once per tick otherwise
         self._l_span = params.l_o - params.l_a
         self._neg_l_n = -params.l_n
         self._l_a = params.l_a
 
     def gain(self, t: float) -> float:
-        """Observer gain ``l(t) = (l_o - l_a) exp(-l_n t) + l_a`` (15)."""
-        return self._l_span * math.exp(self._neg_l_n * max(t, 0.0)) + self._l_a
+        """Observer gain ``l(t) = (l_o - l_a) exp(-l_n t) + l_a`` (15).
+
+        ``t`` counts from the start, or from the last :meth:`restart_gain`.
+        """
+        return self._l_span * math.exp(self._neg_l_n * max(t - self._t_gain, 0.0)) + self._l_a
 
     def gain_dot(self, t: float) -> float:
         """``l'(t) = -l_n (l_o - l_a) exp(-l_n t)`` (erratum 2)."""
         p = self.params
-        return -p.l_n * (p.l_o - p.l_a) * math.exp(-p.l_n * max(t, 0.0))
+        return -p.l_n * (p.l_o - p.l_a) * math.exp(-p.l_n * max(t - self._t_gain, 0.0))
+
+    def restart_gain(self) -> None:
+        """Restart the gain schedule (15) at the current sample, keeping the estimates.
+
+        After the robot stood still (no motion, no information on the heading) the estimate
+        is as uncertain as at the start: the gain goes back to ``l_o`` and decays again.
+        """
+        self._t_gain = self._t
+        if self._euler:
+            # keep p_hat = p_bar + l p (the bar states follow the new gain)
+            l_t = self.gain(self._t)
+            if self._literal:
+                self._p3_bar = self.p3 - l_t * self._px
+                self._p4_bar = l_t * self._py - self.p4
+            else:
+                self._p3_bar = self.p3 - l_t * self._py
+                self._p4_bar = self.p4 - l_t * self._px
 
     def reset(self, t: float, px: float, py: float) -> None:
         """Start at time ``t`` (s) from the initial estimates with position ``(px, py)`` (m)."""
         p = self.params
         self.p3, self.p4 = p.p3_0, p.p4_0
         self._t = t
+        self._t_gain = 0.0
         self._px = self._px_pred = px
         self._py = self._py_pred = py
         l_t = self.gain(t)
@@ -188,7 +210,7 @@ class RobustObserver:
         tuple of float
             ``(p3_hat, p4_hat)``.
         """
-        l_t = self._l_span * math.exp(self._neg_l_n * max(self._t, 0.0)) + self._l_a  # (15)
+        l_t = self._l_span * math.exp(self._neg_l_n * max(self._t - self._t_gain, 0.0)) + self._l_a
         if self._literal:
             self.p3 = _clamp(self._p3_bar + l_t * px)
             self.p4 = _clamp(-self._p4_bar + l_t * py)

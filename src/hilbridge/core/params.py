@@ -253,6 +253,9 @@ class Limits:
     theta_min : float
         Smallest norm of ``(p3_hat, p4_hat)`` used when inverting Theta_hat (17); below it
         the estimate's direction is kept and its norm floored (near-singular Theta_hat).
+    brake_decel : float
+        Deceleration of the robot under a brake command (m/s^2): the controller's model of
+        a stop (``trajectory.on_stop = "hold"``); the drives' ``drive.brake_decel``.
     """
 
     wheel_speed_max: float = 5.0  # = the DBC range of WheelCmd speed
@@ -262,6 +265,7 @@ class Limits:
     omega_max: float = 6.0
     f_max: float = 20.0
     theta_min: float = 0.3
+    brake_decel: float = 5.0  # = DriveParams.brake_decel
 
     def __post_init__(self) -> None:
         for name in (
@@ -272,6 +276,7 @@ class Limits:
             "omega_max",
             "f_max",
             "theta_min",
+            "brake_decel",
         ):
             _positive("limits", name, getattr(self, name))
         if self.steer_angle_max > math.pi / 2 + 1e-12:
@@ -299,6 +304,16 @@ class TrajectorySpec:
         Centre (circle, figure-eight) or start point (straight_turn) (m).
     straight_length : float
         Length of the straight part of ``straight_turn`` (m).
+    on_stop : {"hold", "catch_up"}
+        What the reference does while the controller is not tracking (the wheels are
+        commanded to zero speed: SAFE_STOP, and the zero-speed part of DEGRADED).
+        ``hold``: its time follows the robot as it brakes (``limits.brake_decel``) and stands
+        still once it stands; when tracking resumes it goes on from the path point nearest
+        to where the robot is, at the robot's speed, ramping up to the path speed at
+        ``resume_accel``. ``catch_up``: its time runs on with the sensor's (a timed
+        trajectory), and the robot races to catch up.
+    resume_accel : float
+        ``hold``: path acceleration (m/s^2) of the reference when it resumes.
     """
 
     kind: str = "paper_circle"
@@ -307,6 +322,8 @@ class TrajectorySpec:
     cx: float = 0.0
     cy: float = 0.0
     straight_length: float = 4.0
+    on_stop: str = "hold"
+    resume_accel: float = 2.0
 
     def __post_init__(self) -> None:
         _choice(
@@ -320,6 +337,8 @@ class TrajectorySpec:
         _finite("trajectory", "cx", self.cx)
         _finite("trajectory", "cy", self.cy)
         _nonneg("trajectory", "straight_length", self.straight_length)
+        _choice("trajectory", "on_stop", self.on_stop, ("hold", "catch_up"))
+        _positive("trajectory", "resume_accel", self.resume_accel)
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,24 @@ Per tick at sensor time ``t_k`` (``dt = t_k - t_{k-1}``):
 3. the observer corrects with the prefiltered position (corrected (14), exact rotation);
 4. the compensator (6) advances, ``zeta_k = zeta_{k-1} + f_{k-1} dt``, floored at
    ``zeta_min`` (Assumption 2);
-5. the law gives ``xi + xi_r`` at the reference ``r(t_k)``; ``U = Theta_hat^-1(...)`` (30);
+5. the law gives ``xi + xi_r`` at the reference ``r(tau_k)``; ``U = Theta_hat^-1(...)`` (30);
 6. ``(v, omega) = (zeta_k, omega_k)`` -> wheel setpoints (exact rigid body), with the body
    twist scaled down to respect the wheel speed limit and the steering angles rate limited.
+
+The reference's time ``tau`` advances with the sensor's time ``t`` over every interval the
+robot is commanded to move. With ``trajectory.on_stop = "hold"`` (default), after a
+:meth:`ControllerCore.stop` tick the model brakes the robot as the drive units do: each
+wheel ramps from its last commanded speed to zero at ``limits.brake_decel``, steering held
+(the observer and prefilter propagate the resulting rigid-body motion, ``zeta`` follows the
+speed, floored at ``zeta_min``), and ``tau`` follows the robot along the path (path time =
+distance / path speed), standing still once it stands. The first measured tick after
+stops re-anchors ``tau`` on the path point nearest to the robot (within
+``RESUME_SEARCH_S`` of path time from where the stop began), the
+observer's gain schedule (15) restarts (a robot that stood still told nothing about its
+heading), and the reference resumes at the robot's speed: ``tau' = sigma`` ramps up to 1 at
+``trajectory.resume_accel`` (path acceleration), its derivatives time-scaled (``r' sigma``,
+``r'' sigma^2 + r' sigma'``). The robot continues from where it stopped instead of racing to
+catch up. ``"catch_up"``: ``tau = t`` always, and a stop is a standstill of the model.
 """
 
 from __future__ import annotations
@@ -23,17 +38,21 @@ import math
 from dataclasses import dataclass
 
 from hilbridge.core.controllers import dfl_inverse, make_law
-from hilbridge.core.kinematics import SPEED_EPS
+from hilbridge.core.kinematics import SPEED_EPS, body_twist_from_wheels
 from hilbridge.core.observer import RobustObserver
 from hilbridge.core.params import ControllerParams
 from hilbridge.core.plant import compensator_step
 from hilbridge.core.prefilter import Prefilter
-from hilbridge.core.trajectory import make_trajectory
+from hilbridge.core.trajectory import RefPoint, make_trajectory, nearest_time
 
 __all__ = ["WheelSetpoint", "TickOutput", "ControllerCore", "POSITION_MAX"]
 
 #: A measured coordinate beyond this magnitude (m) is rejected as a lost measurement.
 POSITION_MAX = 1.0e6
+#: ``on_stop = "hold"``: on resuming, the path point nearest to the robot is searched within
+#: this much path time after the reference time at which the stop began (s): a robot braking
+#: from path speed stands within it.
+RESUME_SEARCH_S = 2.0
 
 _HALF_PI = 0.5 * math.pi
 _HALF_PI_TOL = _HALF_PI + 1e-12  # as in kinematics.nearest_equivalent
@@ -67,6 +86,9 @@ class TickOutput:
         Tracking error, prefiltered position minus reference (m).
     saturated : bool
         Any limit (or the singularity guard) acted this tick.
+    t_ref : float
+        Reference time of this tick (s): ``t`` unless the reference was held while stopped
+        (``trajectory.on_stop = "hold"``).
     """
 
     t: float
@@ -80,6 +102,7 @@ class TickOutput:
     e_x: float
     e_y: float
     saturated: bool
+    t_ref: float
 
 
 def _fin(v: float, fallback: float = 0.0) -> float:
@@ -117,6 +140,7 @@ def _tick_output(
     e_x: float,
     e_y: float,
     saturated: bool,
+    t_ref: float,
 ) -> TickOutput:
     """``TickOutput(...)`` with the fields in declaration order (hot path)."""
     o = _new(TickOutput)
@@ -132,6 +156,7 @@ def _tick_output(
     d["e_x"] = e_x
     d["e_y"] = e_y
     d["saturated"] = saturated
+    d["t_ref"] = t_ref
     return o
 
 
@@ -164,6 +189,10 @@ class ControllerCore:
         self._speed_max = lim.wheel_speed_max
         self._angle_max = lim.steer_angle_max
         self._rate_max = lim.steer_rate_max
+        self._hold = params.trajectory.on_stop == "hold"
+        self._resume_accel = params.trajectory.resume_accel
+        self._brake = lim.brake_decel
+        self._geometry = params.geometry
         self.reset()
 
     def reset(self) -> None:
@@ -179,7 +208,15 @@ class ControllerCore:
         self._v_held = 0.0  # command held over the interval that follows this tick
         self._omega_held = 0.0
         self._angles: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._speeds: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # last commanded
         self._t_out: float | None = None  # time of the last output (steering rate limit)
+        self._t_ref = 0.0  # reference time (tau): = _t unless held while stopped
+        self._stopped = False  # the last tick was a stop (its command is held now)
+        self._t_ref_stop = 0.0  # reference time when the robot was stopped ("hold")
+        self._t_stop = 0.0  # sensor time of that first stop tick
+        self._sigma = 1.0  # reference time rate d(tau)/dt (< 1 while resuming)
+        self._dsigma = 0.0  # its rate of change (1/s)
+        self._brake_speeds = self._speeds  # "hold": wheel speeds (m/s) when the brake began
         self.ticks = 0
         self.coasts = 0
         self.stops = 0
@@ -210,7 +247,7 @@ class ControllerCore:
         if not self._started:
             t0 = _fin(t)
             self._started = True
-            self._t = t0
+            self._t = self._t_ref = t0
             self._pf.reset(x_meas, y_meas)
             self._obs.reset(t0, x_meas, y_meas)
             self.ticks += 1
@@ -220,6 +257,8 @@ class ControllerCore:
             x_f, y_f = self._pf.update(x_meas, y_meas)
             self._obs.correct(x_f, y_f)
         # else: same time stamp again (or earlier): no time has passed, keep the state
+        if self._stopped:
+            self._resume(x_meas, y_meas)
         self.ticks += 1
         return self._control(self._t, dt)
 
@@ -232,6 +271,7 @@ class ControllerCore:
             # (at dt = 0 the observer keeps its last correction: its predicted position is
             # that of the previous interval)
             self._obs.coast()
+        self._stopped = False
         self.coasts += 1
         return self._control(self._t, dt)
 
@@ -239,13 +279,20 @@ class ControllerCore:
         """Zero-speed wheels, steering held at the last angles (SAFE_STOP).
 
         The model is told that the robot stands still from now on (zero held twist); ``zeta``
-        keeps its value so that Theta_hat stays invertible when tracking resumes.
+        keeps its value so that Theta_hat stays invertible when tracking resumes. With
+        ``on_stop = "hold"`` the reference's time stands still from here until tracking
+        resumes (see the module docstring).
         """
         self.stops += 1
         if not self._started:
             return self._idle(_fin(t))
         if self._advance(t) > 0.0:
             self._obs.coast()
+        if not self._stopped:
+            self._stopped = True
+            self._t_ref_stop = self._t_ref
+            self._t_stop = self._t
+            self._brake_speeds = self._speeds  # "hold": the model brakes from these
         self._v_held = self._omega_held = 0.0
         self._f = 0.0
         return self._idle(self._t)
@@ -256,17 +303,87 @@ class ControllerCore:
         dt = t - self._t if math.isfinite(t) else self._dt0
         if not dt > 0.0:
             return 0.0
+        if self._hold and self._stopped:
+            return self._advance_braking(dt)
         dx, dy = self._obs.predict(self._v_held, self._omega_held, dt)
         self._pf.predict(dt, dx, dy)
         self._zeta = compensator_step(self._zeta, self._f, dt, self._zeta_min, self._zeta_max)
         self._t += dt
+        sigma = self._sigma
+        if sigma < 1.0:
+            # resuming: sigma ramps up linearly (to 1) over the interval
+            t_full = (1.0 - sigma) / self._dsigma
+            if dt < t_full:
+                self._t_ref += (sigma + 0.5 * self._dsigma * dt) * dt
+                self._sigma = sigma + self._dsigma * dt
+            else:
+                self._t_ref += 0.5 * (1.0 + sigma) * t_full + (dt - t_full)
+                self._sigma = 1.0
+        else:
+            self._t_ref += dt
         return dt
+
+    def _brake_twist(self, t: float) -> tuple[float, float]:
+        """ "hold": the model's body twist (m/s, rad/s) at sensor time ``t`` of a stop.
+
+        Each wheel ramps from its last commanded speed to zero at ``limits.brake_decel``,
+        steering held (as the drive units do under a brake command); the twist is their
+        least-squares rigid-body twist.
+        """
+        dv = self._brake * max(t - self._t_stop, 0.0)
+        speeds = [math.copysign(max(abs(s) - dv, 0.0), s) for s in self._brake_speeds]
+        return body_twist_from_wheels(speeds, self._angles, self._geometry)
+
+    def _advance_braking(self, dt: float) -> float:
+        """``_advance`` over an interval of a stop ("hold"): the robot brakes, tau follows.
+
+        Integrated in steps of at most one period (twist at each step's midpoint).
+        """
+        n = max(1, math.ceil(dt / self._dt0 - 1e-9))
+        h = dt / n
+        t0 = self._t
+        for j in range(n):
+            v, omega = self._brake_twist(t0 + (j + 0.5) * h)
+            dx, dy = self._obs.predict(v, omega, h)
+            self._pf.predict(h, dx, dy)
+            if v > 0.0:
+                # the reference follows the braking robot along the path
+                r = self._traj.ref(self._t_ref)
+                speed = math.hypot(r.dx, r.dy)
+                if speed > SPEED_EPS:
+                    self._t_ref += v * h / speed
+        self._t = t0 + dt
+        v_end, _ = self._brake_twist(self._t)
+        self._zeta = min(max(v_end, self._zeta_min), self._zeta_max)
+        return dt
+
+    def _resume(self, x_meas: float, y_meas: float) -> None:
+        """First measured tick after stops: the reference goes on from where the robot is."""
+        self._stopped = False
+        if not self._hold:
+            return
+        t0 = self._t_ref_stop
+        window = min(RESUME_SEARCH_S, max(self._t - self._t_stop, 0.0))
+        tau = nearest_time(self._traj, x_meas, y_meas, t0, t0 + window, self._dt0)
+        self._t_ref = tau
+        # the robot stood still: its heading is as uncertain as at the start
+        self._obs.restart_gain()
+        # resume at the robot's speed; the path speed ramps up at resume_accel
+        r = self._traj.ref(tau)
+        speed = math.hypot(r.dx, r.dy)
+        if speed > SPEED_EPS:
+            v, _ = self._brake_twist(self._t)
+            self._sigma = min(1.0, max(v, 0.0) / speed)
+            self._dsigma = self._resume_accel / speed
+        else:
+            self._sigma = 1.0
 
     def _idle(self, t: float) -> TickOutput:
         self._t_out = t
         wheels = tuple(WheelSetpoint(0.0, a) for a in self._angles)
         x_f, y_f = (self._pf.x, self._pf.y) if self._started else (0.0, 0.0)
-        ref = self._traj.ref(t)
+        t_ref = self._t_ref if self._started else t
+        ref = self._traj.ref(t_ref)
         return TickOutput(
             t=t,
             v=0.0,
@@ -279,11 +396,25 @@ class ControllerCore:
             e_x=_fin(x_f - ref.x),
             e_y=_fin(y_f - ref.y),
             saturated=False,
+            t_ref=t_ref,
         )
 
     def _control(self, t: float, dt: float) -> TickOutput:
         lim = self._lim
-        ref = self._traj.ref(t)
+        t_ref = self._t_ref
+        ref = self._traj.ref(t_ref)
+        sigma = self._sigma
+        if sigma < 1.0:
+            # time-scaled reference r(tau(t)), tau' = sigma, sigma' = dsigma: resuming
+            ds = self._dsigma
+            ref = RefPoint(
+                ref.x,
+                ref.y,
+                sigma * ref.dx,
+                sigma * ref.dy,
+                sigma * sigma * ref.ddx + ds * ref.dx,
+                sigma * sigma * ref.ddy + ds * ref.dy,
+            )
         x_f, y_f = self._pf.x, self._pf.y
         p3, p4 = self._obs.p3, self._obs.p4
         zeta = self._zeta
@@ -346,8 +477,9 @@ class ControllerCore:
             if not isfinite(a):
                 a = a_prev
             wheels.append(_setpoint(s, a))
-            angles[i] = a
+            speeds[i], angles[i] = s, a
         self._angles = (angles[0], angles[1], angles[2], angles[3])
+        self._speeds = (speeds[0], speeds[1], speeds[2], speeds[3])
         self._f = f
         self._v_held, self._omega_held = v, omega
         return _tick_output(
@@ -362,6 +494,7 @@ class ControllerCore:
             _fin(x_f - ref.x),
             _fin(y_f - ref.y),
             sat,
+            t_ref,
         )
 
     @property

@@ -136,7 +136,7 @@ def simulate(params: SimParams, progress: Callable[[float], None] | None = None)
         n_x, n_y = noise.sample(t, state.x, state.y)
         xm, ym = state.x + n_x, state.y + n_y
         out = core.step(t, xm, ym)
-        ref = traj.ref(t)
+        ref = traj.ref(out.t_ref)  # (= t: the simulated sensor never stops)
         for name, val in (
             ("t", t),
             ("x", state.x),

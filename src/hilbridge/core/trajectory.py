@@ -21,6 +21,7 @@ __all__ = [
     "FigureEight",
     "StraightTurn",
     "make_trajectory",
+    "nearest_time",
 ]
 
 
@@ -129,6 +130,59 @@ class StraightTurn(Trajectory):
             -u * w * s,
             u * w * c,
         )
+
+
+def nearest_time(traj: Trajectory, x: float, y: float, t0: float, t1: float, step: float) -> float:
+    """The time in ``[t0, t1]`` at which the reference passes nearest to ``(x, y)``.
+
+    The first local minimum of the distance found on a grid of ``step`` (s), refined by
+    golden-section search in the grid interval around it.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    x, y : float
+        Position (m).
+    t0, t1 : float
+        Search interval (s), ``t0 <= t1``.
+    step : float
+        Grid spacing (s), > 0; at most 1000 grid points are used.
+
+    Returns
+    -------
+    float
+        Reference time (s).
+    """
+    if not (t1 > t0):
+        return t0
+
+    def d2(t: float) -> float:
+        r = traj.ref(t)
+        return (r.x - x) ** 2 + (r.y - y) ** 2
+
+    n = min(1000, max(1, math.ceil((t1 - t0) / step)))
+    h = (t1 - t0) / n
+    best_i, best = 0, d2(t0)
+    for i in range(1, n + 1):
+        v = d2(t0 + i * h)
+        if v < best:
+            best_i, best = i, v
+        elif v > best and best_i == i - 1:
+            break  # past the first local minimum
+    a, b = t0 + max(best_i - 1, 0) * h, t0 + min(best_i + 1, n) * h
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = d2(c), d2(d)
+    for _ in range(40):
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = d2(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = d2(d)
+    return 0.5 * (a + b)
 
 
 def make_trajectory(spec: TrajectorySpec) -> PaperCircle | Circle | FigureEight | StraightTurn:

@@ -6,14 +6,24 @@ frames. No numerics here. Between frames a timer keeps the wheels commanded: whe
 is late the monitor degrades (coast on the model), then stops (zero speed, brake) until
 ``recover_frames`` valid frames arrive.
 
-Time bases
-----------
+Time bases (design.md "Controller time base")
+----------------------------------------------
 * ``t`` given to the core is always the sensor's time, ``k / params.rate_hz``, where ``k``
-  advances by ``1 + lost`` per accepted position frame (0 at the first one).
-* ``now`` given to the safety monitor is the wall clock in real time, and sensor time in
-  lockstep (so a lockstep run is deterministic however slowly the machine runs). In
-  lockstep a sensor that falls silent is detected by a wall-clock timeout
-  (``lockstep_timeout``), after which the monitor is told that time has run out.
+  counts sensor periods since the first accepted position frame (0 there). In lockstep
+  ``k`` advances by ``1 + lost`` per accepted frame (the E2E counter step). In real time
+  the counter step is unwrapped with the time between the frames' receive timestamps
+  (:func:`hilbridge.timing.sensor_periods`): however many frames the sensor missed (the
+  counter wraps after 16), ``k`` stays the sensor's own sample index.
+* ``now`` given to the safety monitor is sensor time in lockstep (so a lockstep run is
+  deterministic however slowly the machine runs); a sensor that falls silent is then
+  detected by a wall-clock timeout (``lockstep_timeout``), after which the monitor is told
+  that time has run out. In real time it is the *event time*: a received frame's bus
+  timestamp (``msg.timestamp``, set by the kernel or the bus on reception, so a controller
+  that was paused still sees when each frame arrived), mapped onto the node's clock; and
+  for a timer tick, its deadline. The timer is due ``1 + jitter_tolerance`` periods after
+  the last position frame, then every period; a frame whose event time is at or after the
+  deadline is handled after that tick, whenever the node reads it. Every decision is thus
+  a function of the frames' timestamps, and a re-run of a capture makes the same ones.
 
 Latency is measured per tick from the position frame's reception to the last command
 frame's send (``time.perf_counter``), against a budget; overruns are logged (rate limited)
@@ -26,13 +36,14 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import can
 
 from hilbridge.codec import (
+    COUNTER_MODULO,
     NODE_CONTROLLER,
     POSITION_QUALITY_INVALID,
     Codec,
@@ -42,7 +53,7 @@ from hilbridge.codec import (
     Rejection,
 )
 from hilbridge.core.params import ControllerParams, ParameterError
-from hilbridge.core.pipeline import ControllerCore, TickOutput
+from hilbridge.core.pipeline import ControllerCore, TickOutput, WheelSetpoint
 from hilbridge.core.safety import (
     Action,
     ControllerState,
@@ -54,7 +65,8 @@ from hilbridge.drives.base import Drives, drives_class
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
 from hilbridge.sdnotify import SystemdNotifier
-from hilbridge.timing import LatencyStats
+from hilbridge.nodes.history import History, HistoryView
+from hilbridge.timing import LatencyStats, QuietGc, sensor_periods
 
 __all__ = ["ControllerNode", "ControllerTick"]
 
@@ -64,6 +76,12 @@ log = logging.getLogger(__name__)
 _INIT_HEARTBEAT = 0.1
 #: Longest wait (s) between two services of a drive backend (heartbeat, start-up steps).
 _DRIVE_TICK = 0.005
+#: Real time: how fast (s per s) the estimated reading lag may grow between frames: more
+#: than a wall clock slewed by NTP (at most 500 ppm) drifts against the monotonic clock.
+_LAG_CREEP = 1e-3
+#: Real time: the timer wakes this long (s) after its deadline, so that a frame that arrived
+#: before the deadline is in the receive queue (and handled first) when the tick is made.
+_TIMER_MARGIN = 2e-4
 
 
 @dataclass(frozen=True)
@@ -76,6 +94,54 @@ class ControllerTick:
     out: TickOutput
     x_meas: float
     y_meas: float
+
+
+#: Columns of the controller's tick history (one row per tick, :attr:`ControllerNode.history`).
+TICK_COLUMNS = (
+    "t",
+    "state",
+    "action",  # index in _ACTIONS
+    "v",
+    "omega",
+    *(f"speed_{w}" for w in ("fl", "fr", "rl", "rr")),
+    *(f"angle_{w}" for w in ("fl", "fr", "rl", "rr")),
+    "x_f",
+    "y_f",
+    "p3_hat",
+    "p4_hat",
+    "e_x",
+    "e_y",
+    "saturated",
+    "x_meas",
+    "y_meas",
+    "t_ref",
+)
+_ACTIONS = (Action.TRACK, Action.COAST, Action.STOP)
+_ACTION_CODE = {a: float(i) for i, a in enumerate(_ACTIONS)}
+#: Default rows of history (``record=True``): 60 s of ticks, two per sensor period at most
+#: (a position tick and a timer tick).
+DEFAULT_HISTORY_S = 60.0
+
+
+def _tick_from_row(row: Any) -> ControllerTick:
+    """The :class:`ControllerTick` of one history row."""
+    v = row.tolist()
+    wheels = tuple(WheelSetpoint(v[5 + i], v[9 + i]) for i in range(4))
+    out = TickOutput(
+        t=v[0],
+        v=v[3],
+        omega=v[4],
+        wheels=wheels,  # type: ignore[arg-type]
+        x_f=v[13],
+        y_f=v[14],
+        p3_hat=v[15],
+        p4_hat=v[16],
+        e_x=v[17],
+        e_y=v[18],
+        saturated=bool(v[19]),
+        t_ref=v[22],
+    )
+    return ControllerTick(v[0], int(v[1]), _ACTIONS[int(v[2])].value, out, v[20], v[21])
 
 
 class ControllerNode:
@@ -105,8 +171,11 @@ class ControllerNode:
         Log a (rate-limited) warning for a tick over ``budget``; default: in real time only
         (lockstep and a simulated ``clock`` have no deadlines to miss). Overruns are
         counted either way.
-    record : bool
-        Keep every tick in :attr:`ticks` (in-process runs; memory grows with run length).
+    record : bool or int
+        Keep a history of the ticks (:attr:`history`, read as records in :attr:`ticks`): a
+        preallocated numeric buffer of ``record`` rows (True: ``DEFAULT_HISTORY_S`` worth);
+        the oldest rows are overwritten when it is full. Recording allocates nothing per
+        tick.
     brake_on_exit : bool
         Send zero-speed brake commands when the loop ends (False emulates a crash).
     notifier : optional
@@ -123,6 +192,15 @@ class ControllerNode:
         frames are dispatched to it before the codec, its feedback closes the safety loop
         (a drive fault -> SAFE_STOP and a quick stop of every axis), and the controller
         does not track until all axes are ready. None or ``"dbc"``: our own frames.
+    timestamps : bool, optional
+        Real time: the event time of a received frame is its bus timestamp (see the module
+        docstring); False: the node's ``clock`` when the frame is read. Default: True
+        with the default ``clock`` (the bus stamps wall time), False with another one (a
+        driver that polls the node on a simulated clock, or that sets the clock to each
+        frame's timestamp, as the re-run does).
+    quiet_gc : hilbridge.timing.QuietGc, optional
+        Garbage collection kept out of the ticks: its quiet point is called after each
+        tick's frames have been sent (the owner of the process starts and stops it).
     """
 
     def __init__(
@@ -137,12 +215,14 @@ class ControllerNode:
         lockstep_timeout: float = 0.5,
         budget: float | None = None,
         overrun_warnings: bool | None = None,
-        record: bool = False,
+        record: bool | int = False,
         brake_on_exit: bool = True,
         notifier: Any = None,
         clock: Callable[[], float] = time.monotonic,
         rx_filters: bool | None = None,
         drives: DrivesConfig | None = None,
+        timestamps: bool | None = None,
+        quiet_gc: QuietGc | None = None,
     ) -> None:
         self.params = params if params is not None else ControllerParams()
         self.period = 1.0 / self.params.rate_hz
@@ -173,13 +253,21 @@ class ControllerNode:
         #: |inter-arrival time - expected| of position frames (real time: sensor jitter)
         self.arrival = LatencyStats(0.5 * self.period)
         self._last_arrival: float | None = None
-        self.record = record
-        self.ticks: list[ControllerTick] = []
+        self.record = bool(record)
+        default_rows = round(2 * DEFAULT_HISTORY_S / self.period)
+        rows = default_rows if isinstance(record, bool) else record
+        #: the tick history (None unless ``record``); :attr:`ticks` reads it as records
+        self.history = History(TICK_COLUMNS, rows) if record else None
+        self.ticks: Sequence[ControllerTick] = (
+            HistoryView(self.history, _tick_from_row) if self.history is not None else ()
+        )
         self.brake_on_exit = brake_on_exit
         self.notifier = notifier if notifier is not None else SystemdNotifier.from_env()
         self.clock = clock
         self._stop: threading.Event | None = None
 
+        #: why :meth:`run` ended ("duration", "max_ticks", "stop"); None while running
+        self.stopped_by: str | None = None
         self.k: int | None = None  # sensor periods since the first accepted position
         self.k_core = -1  # last sensor index given to the core
         self.last_out: TickOutput | None = None
@@ -190,7 +278,19 @@ class ControllerNode:
         self.timer_ticks = 0
         self._now_ls = 0.0  # lockstep safety clock (sensor time)
         self._last_rx_wall = clock()
-        self._next_timer = self._last_rx_wall  # first INIT heartbeat at once
+        self._next_timer = self._last_rx_wall  # first INIT heartbeat at once (node clock)
+        # real-time event times (see the module docstring)
+        self.timestamps = (clock is time.monotonic) if timestamps is None else timestamps
+        self.quiet_gc = quiet_gc
+        self._offset0: float | None = None  # bus timestamp - node clock, at the first frame
+        # node clock at reading - event time: its least recent value, allowed to creep up
+        # (_LAG_CREEP) so that a bus clock that drifts against the node's (NTP slewing the
+        # wall clock) cannot make the timer fire before frames that arrived in time
+        self._lag = math.inf
+        self._lag_at = 0.0  # node clock of the last lag update
+        self._deadline: float | None = None  # next timer tick (event time); None: no position yet
+        self._last_counter = 0  # E2E counter of the last accepted position frame
+        self._last_event: float | None = None  # event time of the last accepted position frame
         self._last_pos_wall = self._last_rx_wall
         self._n_ticks = 0
         self._hb_alive = 0
@@ -200,12 +300,46 @@ class ControllerNode:
         )
         self._last_kick = -math.inf
         self._prev_state = self.safety.state
-        # a tick is due once the next position is jitter_tolerance of a period late
+        # a tick is due once the next position is jitter_tolerance of a period late (plus
+        # 1 ppm: the monitor then counts that period as missing whatever the rounding)
         self._timer_after = (1.0 + self.safety_params.jitter_tolerance) * self.period
+        self._timer_after_rt = self._timer_after * (1.0 + 1e-6)
 
     # ------------------------------------------------------------------ helpers
     def _now(self) -> float:
-        return self._now_ls if self.lockstep else self.clock()
+        if self.lockstep:
+            return self._now_ls
+        return self._to_event(self.clock())
+
+    def _to_event(self, t: float) -> float:
+        """The event time (see the module docstring) of node clock time ``t``."""
+        return t - self._lag if self._lag != math.inf else t
+
+    def _event_time(self, msg: can.Message, now: float) -> float:
+        """Event time of ``msg`` read at node clock ``now``: its bus timestamp, mapped."""
+        ts = msg.timestamp
+        if not self.timestamps or not ts or not math.isfinite(ts):
+            return self._to_event(now)
+        if self._offset0 is None:
+            self._offset0 = ts - now
+        event = ts - self._offset0
+        lag = now - event
+        if self._lag == math.inf:
+            self._lag = lag
+        else:
+            self._lag = min(lag, self._lag + _LAG_CREEP * max(now - self._lag_at, 0.0))
+        self._lag_at = now
+        return event
+
+    @property
+    def next_timer(self) -> float:
+        """Node clock time (s) at which the timer tick is due (while no frame arrives)."""
+        if self.lockstep and self.k is not None:
+            return self._last_rx_wall + self.lockstep_timeout
+        if self._deadline is not None and not self.lockstep:
+            lag = self._lag if self._lag != math.inf else 0.0
+            return self._deadline + lag + _TIMER_MARGIN
+        return self._next_timer
 
     def _drives_now(self) -> float:
         """The drives' clock: the safety clock, except that in lockstep it stands at 0
@@ -284,8 +418,37 @@ class ControllerNode:
             out = self.core.stop(t)
         self.k_core = max(self.k_core, k)
         self.last_out = out
-        if self.record:
-            self.ticks.append(ControllerTick(t, int(self.safety.state), action.value, out, x, y))
+        hist = self.history
+        if hist is not None:
+            w = out.wheels
+            hist.put(
+                hist.row_slot(),
+                (
+                    t,
+                    int(self.safety.state),
+                    _ACTION_CODE[action],
+                    out.v,
+                    out.omega,
+                    w[0].speed,
+                    w[1].speed,
+                    w[2].speed,
+                    w[3].speed,
+                    w[0].angle,
+                    w[1].angle,
+                    w[2].angle,
+                    w[3].angle,
+                    out.x_f,
+                    out.y_f,
+                    out.p3_hat,
+                    out.p4_hat,
+                    out.e_x,
+                    out.e_y,
+                    out.saturated,
+                    x,
+                    y,
+                    out.t_ref,
+                ),
+            )
         return out
 
     def _after_tick(self, out: TickOutput, action: Action, t_rx: float | None = None) -> None:
@@ -300,6 +463,8 @@ class ControllerNode:
         if self._n_ticks % self._hb_every == 0:
             self._send_heartbeat()
         self._prev_state = state
+        if self.quiet_gc is not None:
+            self.quiet_gc.quiet_point()  # the tick is done: idle until the next frame
 
     def _send_status(self, out: TickOutput | None) -> None:
         stats = self.stats
@@ -316,18 +481,31 @@ class ControllerNode:
         self._hb_alive = (self._hb_alive + 1) % 256
         self.endpoint.send(HeartbeatFrame(NODE_CONTROLLER, int(self.safety.state), self._hb_alive))
 
-    def on_position(self, frame: PositionFrame, t_rx: float) -> None:
-        """Handle one accepted position frame received at ``t_rx`` (perf_counter s)."""
-        lost = frame.lost
-        k = 0 if self.k is None else self.k + 1 + lost
+    def on_position(self, frame: PositionFrame, t_rx: float, event: float | None = None) -> None:
+        """Handle one accepted position frame received at ``t_rx`` (perf_counter s).
+
+        ``event``: its event time (real time; default: now on the node's clock).
+        """
         if self.lockstep:
+            step = 1 + frame.lost
+            k = 0 if self.k is None else self.k + step
             now = self._now_ls = k * self.period
         else:
+            now = self._now() if event is None else event
+            elapsed = now - self._last_event if self._last_event is not None else math.nan
+            step = sensor_periods(
+                (frame.counter - self._last_counter) % COUNTER_MODULO,
+                elapsed,
+                self.period,
+                COUNTER_MODULO,
+            )
+            self._last_counter = frame.counter
+            self._last_event = now
+            k = 0 if self.k is None else self.k + step
             if self._last_arrival is not None:
-                expected = (1 + lost) * self.period
-                self.arrival.record(abs(t_rx - self._last_arrival - expected))
+                self.arrival.record(abs(t_rx - self._last_arrival - step * self.period))
             self._last_arrival = t_rx
-            now = self.clock()
+        lost = step - 1
         self.k = k
         safety = self.safety
         x, y = frame.x, frame.y
@@ -352,19 +530,39 @@ class ControllerNode:
         out = self._run_core(k, action, x, y)
         self._after_tick(out, action, t_rx)
 
-    def on_bad_position(self, rejection: Rejection) -> None:
+    def on_bad_position(self, rejection: Rejection, event: float | None = None) -> None:
         """A frame on the position ID that the codec rejected (CRC, counter, range ...)."""
         self.position_rejected += 1
         if self.lockstep:
             self._now_ls += self.period  # one sensor period per position frame in lockstep
-        self.safety.on_position(self._now(), ok=False)
+        self.safety.on_position(self._now() if event is None else event, ok=False)
 
-    def on_timer(self) -> None:
-        """No frame for a while: degrade / stop and keep the wheels commanded."""
+    def on_timer(self, at: float | None = None, *, skip: int | None = None) -> None:
+        """No frame for a while: degrade / stop and keep the wheels commanded.
+
+        In real time the tick's time is its deadline: the next one due, or, for a node that
+        slept through several deadlines, the last one more than half a period before event
+        time ``at`` (default: now on the node's clock): one tick, not a burst. (The half
+        period is slack for a re-run, which knows only when the tick's commands were sent.)
+        ``skip``: the tick is that many deadlines after the next one, whatever ``at`` (a
+        re-run reconstructing the recorded ticks).
+        """
         if self.lockstep:
             # the sensor fell silent for lockstep_timeout of wall time: out of time
             self._now_ls += (self.safety_params.stale_periods + 1) * self.period
-        self.safety.on_tick(self._now())
+            now = self._now_ls
+        elif self._deadline is not None:
+            now = self._deadline
+            if skip is not None:
+                now += max(skip, 0) * self.period
+            else:
+                behind = (self._now() if at is None else at) - now
+                if behind >= 1.5 * self.period:
+                    now += math.floor(behind / self.period - 0.5) * self.period
+            self._deadline = now + self.period
+        else:
+            now = self._now()
+        self.safety.on_tick(now)
         self.timer_ticks += 1
         if self.k is None:
             # nothing received yet (INIT): advertise ourselves (a lockstep robot waits for
@@ -403,9 +601,7 @@ class ControllerNode:
 
     # ------------------------------------------------------------------ loop
     def _timeout(self) -> float:
-        if self.lockstep and self.k is not None:
-            return max(0.0, self._last_rx_wall + self.lockstep_timeout - self.clock())
-        return max(0.0, self._next_timer - self.clock())
+        return max(0.0, self.next_timer - self.clock())
 
     def poll(self, timeout: float | None = None) -> bool:
         """Process at most one incoming message, or run the timer tick if it is due.
@@ -427,12 +623,15 @@ class ControllerNode:
             else:
                 time.sleep(min(wait, self.period))
             return False
+        if msg is None and not self.lockstep and self._deadline is not None:
+            msg = self.endpoint.recv_message(0.0)  # (one that came in as the wait ended)
         if msg is None:
-            if self._timeout() <= 0.0:
+            stopping = self._stop is not None and self._stop.is_set()
+            if self._timeout() <= 0.0 and not stopping:  # (the run is ending: no fault)
                 self.on_timer()
                 now = self.clock()
                 # INIT: a heartbeat every 0.1 s; later, after the first late tick, one
-                # timer tick per sensor period
+                # timer tick per sensor period (real time: on_timer set the deadline)
                 step = _INIT_HEARTBEAT if self.k is None else self.period
                 self._next_timer = max(self._next_timer + step, now)
                 self._last_rx_wall = now
@@ -442,7 +641,9 @@ class ControllerNode:
         self._kick_watchdog()
         return True
 
-    def handle(self, msg: can.Message, t_rx: float | None = None) -> None:
+    def handle(
+        self, msg: can.Message, t_rx: float | None = None, *, timer_first: bool | None = None
+    ) -> None:
         """Handle one received message: what :meth:`poll` does once it has received one.
 
         Decodes it and acts on it (a position frame makes a tick and its commands; a bad
@@ -456,6 +657,10 @@ class ControllerNode:
         t_rx : float, optional
             When it was received (``time.perf_counter`` s, for the latency statistics);
             default: now.
+        timer_first : bool, optional
+            Real time: whether the timer's tick comes before this frame. None (what
+            :meth:`poll` does): if the frame's event time is at or after the deadline. A
+            re-run that reconstructs the recorded order may say otherwise.
         """
         if t_rx is None:
             t_rx = time.perf_counter()
@@ -466,17 +671,29 @@ class ControllerNode:
             self._service_drives()
             return
         now = self._last_rx_wall = self.clock()
+        event: float | None = None
+        if not self.lockstep:
+            event = self._event_time(msg, now)
+            if timer_first is None:
+                timer_first = self._deadline is not None and event >= self._deadline
+            if timer_first and self._deadline is not None:
+                # the timer was due before this frame arrived: its tick comes first
+                self.on_timer(event)
         item = self.codec.decode(msg)
         if isinstance(item, PositionFrame):
-            self.on_position(item, t_rx)
+            self.on_position(item, t_rx, event)
             self._last_pos_wall = now
             # a tick is due once the next frame is jitter_tolerance of a period late
             self._next_timer = now + self._timer_after
+            if event is not None:
+                self._deadline = event + self._timer_after_rt
         elif isinstance(item, Rejection):
             if item.arbitration_id == self.codec.position_id:
-                self.on_bad_position(item)
+                self.on_bad_position(item, event)
             elif item.reason == "error_frame":
-                self.safety.on_transport_fault(self._now(), "error_frame")
+                self.safety.on_transport_fault(
+                    self._now() if event is None else event, "error_frame"
+                )
         else:
             self.other_frames += 1
 
@@ -495,7 +712,10 @@ class ControllerNode:
         Returns
         -------
         dict
-            :meth:`summary`.
+            :meth:`summary`, whose ``stopped_by`` says why the loop ended: ``"duration"``,
+            ``"max_ticks"`` or ``"stop"`` (the event was set: by the caller, or a signal
+            handler; a command then says which signal). A normal end is not a fault: the
+            state is what it was at the last tick.
 
         Raises
         ------
@@ -504,6 +724,7 @@ class ControllerNode:
         """
         if duration is not None and math.isnan(duration):
             raise ParameterError("duration", f"must be a number of seconds or None, got {duration}")
+        self.stopped_by = None
         stop = stop if stop is not None else threading.Event()
         self._stop = stop
         self.notifier.ready()
@@ -515,15 +736,21 @@ class ControllerNode:
                 if duration is not None:
                     if self.lockstep:
                         if self.k is not None and self.k * self.period >= duration:
+                            self.stopped_by = "duration"
                             break
                         if self.clock() - self._last_pos_wall >= duration:
+                            self.stopped_by = "duration"
                             break
                     elif t_end is not None and self.clock() >= t_end:
+                        self.stopped_by = "duration"
                         break
                 if max_ticks is not None and self.k is not None and self.k + 1 >= max_ticks:
+                    self.stopped_by = "max_ticks"
                     break
                 # wake at least every 0.1 s to see the stop event
                 self.poll(timeout=0.1)
+            else:
+                self.stopped_by = "stop"
         finally:
             self.notifier.stopping()
             if self.brake_on_exit:
@@ -548,6 +775,7 @@ class ControllerNode:
             "node": "controller",
             "controller": self.params.controller,
             "state": self.safety.state.name,
+            "stopped_by": self.stopped_by,
             "ticks": self.core.ticks,
             "coasts": self.core.coasts,
             "stops": self.core.stops,

@@ -221,7 +221,14 @@ class Endpoint:
         return sent
 
     def send_message(self, msg: can.Message) -> bool:
-        """Send a raw message (already encoded); return False if the bus refused it."""
+        """Send a raw message (already encoded); return False if the bus refused it.
+
+        A message without a timestamp is stamped (``time.time()``) before it is sent: a bus
+        that keeps the sender's timestamps (python-can ``virtual`` with
+        ``preserve_timestamps``) then gives the receiver the very time a log records.
+        """
+        if not msg.timestamp:
+            msg.timestamp = time.time()
         try:
             self.bus.send(msg)
         except can.CanError as exc:
@@ -239,8 +246,6 @@ class Endpoint:
         self.frames_tx += 1
         if self.listeners:
             msg.is_rx = False
-            if not msg.timestamp:
-                msg.timestamp = time.time()
             self._notify(msg)
         return True
 

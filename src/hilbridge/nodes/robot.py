@@ -23,7 +23,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -51,7 +51,8 @@ from hilbridge.core.trajectory import Trajectory
 from hilbridge.drives.base import DriveTwin, twin_class
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
-from hilbridge.timing import DeadlineTicker, LatencyStats
+from hilbridge.nodes.history import History, HistoryView
+from hilbridge.timing import DeadlineTicker, LatencyStats, QuietGc
 
 __all__ = ["RobotNode", "RobotSample"]
 
@@ -73,6 +74,38 @@ class RobotSample:
     speeds: tuple[float, float, float, float]
     angles: tuple[float, float, float, float]
     watchdog: tuple[bool, bool, bool, bool]
+
+
+#: Columns of the robot's sample history (one row per published frame).
+SAMPLE_COLUMNS = (
+    "t",
+    "x",
+    "y",
+    "beta",
+    "x_meas",
+    "y_meas",
+    *(f"speed_{w}" for w in ("fl", "fr", "rl", "rr")),
+    *(f"angle_{w}" for w in ("fl", "fr", "rl", "rr")),
+    *(f"watchdog_{w}" for w in ("fl", "fr", "rl", "rr")),
+)
+#: Default rows of history (``record=True``): 60 s of sensor periods.
+DEFAULT_HISTORY_S = 60.0
+
+
+def _sample_from_row(row: Any) -> RobotSample:
+    """The :class:`RobotSample` of one history row."""
+    v = row.tolist()
+    return RobotSample(
+        v[0],
+        v[1],
+        v[2],
+        v[3],
+        v[4],
+        v[5],
+        (v[6], v[7], v[8], v[9]),
+        (v[10], v[11], v[12], v[13]),
+        (bool(v[14]), bool(v[15]), bool(v[16]), bool(v[17])),
+    )
 
 
 class RobotNode:
@@ -101,8 +134,10 @@ class RobotNode:
     lockstep_timeout : float
         Longest wall-clock wait (s) for those commands; after a timeout the robot waits
         only ``lockstep_timeout / 200`` per period until the controller answers again.
-    record : bool
-        Keep every sample in :attr:`samples`.
+    record : bool or int
+        Keep a history of the samples (:attr:`history`, read as records in :attr:`samples`):
+        a preallocated numeric buffer of ``record`` rows (True: ``DEFAULT_HISTORY_S`` worth),
+        the oldest overwritten when it is full; recording allocates nothing per period.
     reference : Trajectory, optional
         The controller's reference path: running true / measured tracking error over
         ``t >= t_ss`` without keeping samples (controller time assumed to start at this
@@ -116,6 +151,12 @@ class RobotNode:
     clock : callable
         Monotonic clock (s) of the real-time schedule (deadlines, command arrival times);
         lockstep waits always use the wall clock.
+    quiet_gc : hilbridge.timing.QuietGc, optional
+        Garbage collection kept out of the loop: its quiet point is called in real time once
+        a period's four commands have arrived (the owner of the process starts and stops it).
+    sleep : callable, optional
+        ``sleep(seconds)`` for the real-time deadlines instead of waiting on the wall clock
+        (with a simulated ``clock``: see :class:`hilbridge.timing.DeadlineTicker`).
     rx_filters : bool, optional
         Set the bus's receive filters to the IDs the robot consumes (as the controller's
         ``rx_filters``); default: on SocketCAN only.
@@ -140,7 +181,7 @@ class RobotNode:
         listeners: Iterable[Listener] = (),
         lockstep: bool = False,
         lockstep_timeout: float = 1.0,
-        record: bool = False,
+        record: bool | int = False,
         reference: Trajectory | None = None,
         t_ss: float = 10.0,
         wait_for_controller: float = 0.0,
@@ -149,6 +190,8 @@ class RobotNode:
         drives: DrivesConfig | None = None,
         model_error: ModelError | None = None,
         rate_hz: float | None = None,
+        sleep: Callable[[float], None] | None = None,
+        quiet_gc: QuietGc | None = None,
     ) -> None:
         self.robot = robot if robot is not None else RobotParams()
         self.drive_params = drive if drive is not None else DriveParams()
@@ -180,8 +223,15 @@ class RobotNode:
         self.lockstep = lockstep
         self.lockstep_timeout = lockstep_timeout
         self.record = record
-        self.samples: list[RobotSample] = []
+        rows = round(DEFAULT_HISTORY_S / self.period) if record is True else record
+        #: the sample history (None unless ``record``); :attr:`samples` reads it as records
+        self.history = History(SAMPLE_COLUMNS, int(rows)) if record else None
+        self.samples: Sequence[RobotSample] = (
+            HistoryView(self.history, _sample_from_row) if self.history is not None else ()
+        )
         self.clock = clock
+        self.sleep = sleep
+        self.quiet_gc = quiet_gc
         self.reference = reference
         self.t_ss = t_ss
         self.wait_for_controller = wait_for_controller
@@ -198,6 +248,8 @@ class RobotNode:
         self.commands_invalid = 0
         self.lockstep_timeouts = 0
         self.sensor_missed = 0  # real time: deadlines the sensor could not keep
+        #: why :meth:`run` ended ("duration" or "stop"); None while running
+        self.stopped_by: str | None = None
         self.other_frames = 0
         self.publish_lateness = LatencyStats(budget=0.5 * self.period)
         self._pending: list[tuple[float, int, WheelCommandFrame]] = []
@@ -261,19 +313,31 @@ class RobotNode:
         x_s, y_s = self.plant.sensed(t)  # where the robot was, latency ago
         n_x, n_y = self.noise.sample(t, x_s, y_s)
         x_m, y_m = x_s + n_x, y_s + n_y
-        if self.record:
-            self.samples.append(
-                RobotSample(
+        hist = self.history
+        if hist is not None:
+            d0, d1, d2, d3 = self.drives
+            hist.put(
+                hist.row_slot(),
+                (
                     t,
                     x,
                     y,
                     beta,
                     x_m,
                     y_m,
-                    tuple(d.speed for d in self.drives),  # type: ignore[arg-type]
-                    tuple(d.angle for d in self.drives),  # type: ignore[arg-type]
-                    tuple(d.watchdog for d in self.drives),  # type: ignore[arg-type]
-                )
+                    d0.speed,
+                    d1.speed,
+                    d2.speed,
+                    d3.speed,
+                    d0.angle,
+                    d1.angle,
+                    d2.angle,
+                    d3.angle,
+                    d0.watchdog,
+                    d1.watchdog,
+                    d2.watchdog,
+                    d3.watchdog,
+                ),
             )
         t_ctrl = self.k * self.nominal_period  # the controller's time of this frame
         if self.reference is not None and t_ctrl >= self.t_ss - 1e-9:
@@ -388,14 +452,20 @@ class RobotNode:
                 return
             self._handle(recv(remaining))
         self._waiting_short = False
+        if self.quiet_gc is not None:
+            self.quiet_gc.quiet_point()  # answered: the controller waits for the next frame
 
     def _collect_until(self, deadline: float, stop: threading.Event) -> None:
         recv = self._recv
+        quiet = self.quiet_gc
         while not stop.is_set():
             remaining = deadline - self.clock()
             if remaining <= 0:
                 return
             self._handle(recv(remaining))
+            if quiet is not None and len(self._answered) == 4:
+                quiet.quiet_point()  # this period's commands are in: idle until the deadline
+                quiet = None
 
     # ------------------------------------------------------------------ single steps
     # One cycle is publish() -> collect(...) -> advance(); step_lockstep() and run() are
@@ -467,6 +537,7 @@ class RobotNode:
         else:
             raise ParameterError("duration", f"must be a number of seconds or None, got {duration}")
         stop = stop if stop is not None else threading.Event()
+        self.stopped_by = None
         if self.wait_for_controller > 0:
             self._wait_controller(stop)
             self._wait_done()
@@ -476,30 +547,64 @@ class RobotNode:
                 if on_period is not None:
                     on_period(self)
         else:
-            ticker = DeadlineTicker(self.period, clock=self.clock)
-            self._wall0 = ticker.t0
-            while not stop.is_set() and (n_end is None or self.k < n_end):
-                late = ticker.wait(stop)
-                if late is None:
-                    break
-                if self.k > 0:
-                    self._integrate()
-                # deadlines the machine could not keep: the sensor missed those frames
-                while self.k < ticker.k - 1 and (n_end is None or self.k < n_end):
-                    self.sensor_missed += 1
-                    self.codec.encode(PositionFrame(*self.pose[:2]))  # counter shows the loss
-                    self._integrate()
-                self.publish_lateness.record(late)
-                self._publish()
-                if on_period is not None:
-                    on_period(self)
-                self._collect_until(ticker.deadline, stop)
+            self._run_realtime(stop, n_end, on_period)
+        self.stopped_by = "stop" if stop.is_set() else "duration"
         return self.summary()
+
+    def _run_realtime(
+        self,
+        stop: threading.Event,
+        n_end: int | None,
+        on_period: Callable[[RobotNode], None] | None,
+    ) -> None:
+        """Publish frame ``k`` at deadline ``k`` (absolute), frames ``0 .. n_end - 1``.
+
+        The robot's time is the deadline's index: when the machine misses deadlines, the
+        periods in between are integrated and their frames are counted as missed (their E2E
+        counters are used up, so the controller sees them as lost and keeps the same time).
+        After the last frame's period the motion is integrated, as in lockstep.
+        """
+        ticker = DeadlineTicker(self.period, clock=self.clock, sleep=self.sleep)
+        self._wall0 = ticker.t0
+        published = False  # frame self.k has been published (its period not yet integrated)
+        while not stop.is_set():
+            late = ticker.wait(stop)
+            if late is None:
+                break
+            # the deadline just reached (later ones skipped when the machine was late)
+            target = ticker.k - 1
+            if n_end is not None:
+                target = min(target, n_end - 1)
+            if published:
+                if self.k >= target:
+                    break  # the last frame's period is over (n_end reached)
+                self._integrate()
+            # deadlines the machine could not keep: the sensor missed those frames (and
+            # those that passed meanwhile: a frame goes out less than a period late)
+            last = n_end - 1 if n_end is not None else math.inf
+            while self.k < target or (
+                self.k < last and self.clock() >= ticker.t0 + (self.k + 1) * self.period
+            ):
+                self.sensor_missed += 1
+                self.codec.encode(PositionFrame(*self.pose[:2]))  # counter shows the loss
+                self._integrate()
+            if ticker.k < self.k + 1:
+                ticker.missed += self.k + 1 - ticker.k
+                ticker.k = self.k + 1
+            self.publish_lateness.record(late)
+            self._publish()
+            published = True
+            if on_period is not None:
+                on_period(self)
+            self._collect_until(ticker.deadline, stop)
+        if published and not stop.is_set():
+            self._integrate()  # the last frame's period of motion
 
     def summary(self) -> dict[str, Any]:
         """Counters (the JSON of ``hilbridge robot``)."""
         out: dict[str, Any] = {
             "node": "robot",
+            "stopped_by": self.stopped_by,
             "sim_s": self.t,
             "periods": self.k,
             "commands_rx": self.commands_rx,

@@ -31,9 +31,10 @@ from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.endpoint import Listener
 from hilbridge.nodes.robot import RobotNode
+from hilbridge.timing import GcPauses, QuietGc
 from hilbridge.transport import describe, open_bus, resolve_bus_kwargs
 
-__all__ = ["RunConfig", "RunResult", "run_in_process", "tracking_metrics"]
+__all__ = ["RunConfig", "RunResult", "reference_times", "run_in_process", "tracking_metrics"]
 
 #: Longest wall-clock wait (s) of the robot for a controller whose drives start up.
 DRIVES_START_TIMEOUT = 30.0
@@ -72,7 +73,15 @@ class RunConfig:
     lockstep_timeout : float, optional
         Lockstep: the longest wall-clock wait (s) of each node for the other (the robot for
         its commands, the controller for a position frame); None: the nodes' defaults.
-        A starved machine needs more (sweeps use 30 s), or a run leaves lockstep.
+        Both share this process and a failing node ends the run (the stop event), so only
+        a hung node needs it: the default is long, and a machine that stalls (load,
+        emulation) cannot change what a lockstep run computes.
+    quiet_gc : bool
+        Keep garbage collection out of the loops (:class:`hilbridge.timing.QuietGc`: start-up
+        frozen, automatic collection off during the run, collections after controller ticks).
+        False: Python's default collector (the pauses are measured either way).
+    outage : (float, float), optional
+        ``(start, duration)`` (s of robot time): the localisation sensor is silent then.
     """
 
     controller: ControllerParams = field(default_factory=ControllerParams)
@@ -87,7 +96,15 @@ class RunConfig:
     t_ss: float = 10.0
     budget: float | None = None
     drives: DrivesConfig | None = None
-    lockstep_timeout: float | None = None
+    lockstep_timeout: float | None = 60.0
+    quiet_gc: bool = True
+    outage: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.outage is not None:
+            start, length = self.outage
+            if not (math.isfinite(start) and start >= 0 and math.isfinite(length) and length > 0):
+                raise ValueError(f"outage: (start >= 0, duration > 0) in s, got {self.outage!r}")
 
 
 @dataclass
@@ -99,22 +116,59 @@ class RunResult:
     robot: RobotNode
 
 
+def _controller_times(robot: RobotNode) -> np.ndarray:
+    """The controller's time of each recorded robot sample: ``k`` periods of its rate."""
+    rh = robot.history
+    if rh is None:
+        return np.zeros(0)
+    k = np.round(rh.column("t") / robot.period)
+    return k * robot.nominal_period
+
+
+def reference_times(robot: RobotNode, controller: ControllerNode) -> np.ndarray:
+    """The controller's reference time at each of the robot's recorded samples (s).
+
+    The controller's tick for sample ``k`` runs at sensor time ``k / rate``; its reference
+    time ``t_ref`` is that time unless the reference was held while the robot was stopped
+    (``trajectory.on_stop = "hold"``). Samples without a tick of their own (lost or late
+    frames) are interpolated between ticks. Without a controller history: the samples' times.
+    """
+    rh, ch = robot.history, controller.history
+    t = _controller_times(robot)
+    if ch is None or not len(ch):
+        return t
+    tc, tr = ch.column("t"), ch.column("t_ref")
+    # one value per tick time (a timer's stop tick may repeat the last time): the last one
+    keep = np.append(tc[1:] != tc[:-1], True)
+    tc, tr = tc[keep], tr[keep]
+    order = np.argsort(tc, kind="stable")
+    return np.interp(t, tc[order], tr[order])
+
+
 def tracking_metrics(
-    robot: RobotNode, controller: ControllerParams, t_ss: float = 10.0
+    robot: RobotNode,
+    controller: ControllerParams,
+    t_ss: float = 10.0,
+    t_ref: np.ndarray | None = None,
 ) -> dict[str, float]:
     """Tracking error of a recorded robot run against the controller's reference.
 
     The controller's time base starts at the robot's first position frame (true when the
     controller listens before the robot starts), so sample ``k`` is compared with
-    ``r(k / rate)``. Same definitions as ``hilbridge sim``: norms over ``t >= t_ss``.
+    ``r(t_ref[k])``, the controller's reference time at that sample (default: ``k / rate``,
+    see :func:`reference_times`). Same definitions as ``hilbridge sim``: norms over
+    ``t >= t_ss``.
     """
-    if not robot.samples:
+    hist = robot.history
+    if hist is None or not len(hist):
         return {"rms_ss": math.nan, "max_ss": math.nan, "rms_meas_ss": math.nan}
     traj = make_trajectory(controller.trajectory)
-    t = np.arange(len(robot.samples)) * (1.0 / controller.rate_hz)  # controller time
-    truth = np.array([(s.x, s.y) for s in robot.samples])
-    meas = np.array([(s.x_meas, s.y_meas) for s in robot.samples])
-    ref = traj.positions(t)
+    t = _controller_times(robot)
+    if t_ref is None:
+        t_ref = t
+    truth = np.column_stack((hist.column("x"), hist.column("y")))
+    meas = np.column_stack((hist.column("x_meas"), hist.column("y_meas")))
+    ref = traj.positions(t_ref)
     return {
         "rms_ss": rms_ss(t, truth - ref, t_ss),
         "max_ss": max_ss(t, truth - ref, t_ss),
@@ -146,6 +200,22 @@ class _BitCounter:
         self.frames += 1
 
 
+def _with_outage(
+    outage: tuple[float, float], on_period: Callable[[RobotNode], None] | None
+) -> Callable[[RobotNode], None]:
+    """An ``on_period`` that silences the robot's sensor over ``outage`` (start, duration)."""
+    start, length = outage
+
+    def script(robot: RobotNode) -> None:
+        # after publishing frame k: frames from start to start + length are not sent
+        t_next = (robot.k + 1) * robot.period
+        robot.sensor_fault = "silent" if start - 1e-9 <= t_next < start + length - 1e-9 else None
+        if on_period is not None:
+            on_period(robot)
+
+    return script
+
+
 def run_in_process(
     cfg: RunConfig,
     *,
@@ -162,8 +232,10 @@ def run_in_process(
     cfg : RunConfig
         The run.
     listeners : iterable of callables
-        Get every frame on the bus once (attached to the robot's endpoint, which sees the
-        controller's frames as received and its own as sent), e.g. a RunLog.
+        Get every frame on the bus once, e.g. a RunLog: attached to the controller's
+        endpoint, which sees the robot's frames as it received them (with the bus's
+        timestamps, its event times) and its own as sent; a re-run of such a log makes the
+        controller's decisions.
     on_period : callable, optional
         Called by the robot after every sensor period (progress, fault scripts).
     wrap_bus : callable, optional
@@ -182,8 +254,18 @@ def run_in_process(
     period = 1.0 / cfg.controller.rate_hz  # the sensor's too: one tick per position frame
     safety = cfg.safety if cfg.safety is not None else SafetyParams()
     with_drives = cfg.drives is not None and cfg.drives.protocol != "dbc"
+    stop_requested = False  # the caller ended the run early (e.g. SIGINT)
+    if cfg.outage is not None:
+        on_period = _with_outage(cfg.outage, on_period)
+    # histories sized for the run (preallocated: recording allocates nothing per tick); at
+    # most a position tick and a timer tick per period
+    n_samples = math.floor(cfg.duration / period + 1e-9) + 1 if math.isfinite(cfg.duration) else 0
+    rows_robot = n_samples + 1 if n_samples else True
+    rows_controller = 2 * n_samples + 16 if n_samples else True
     counter = _BitCounter()
     buses: list[can.BusABC] = []
+    quiet = QuietGc() if cfg.quiet_gc else None
+    pauses = quiet.pauses if quiet is not None else GcPauses()
     try:
         for name in ("controller", "robot"):
             bus = open_bus(**bus_kwargs)
@@ -196,11 +278,13 @@ def run_in_process(
             cfg.controller,
             safety,
             codec=Codec(),
+            listeners=listeners,
             lockstep=cfg.lockstep,
             budget=cfg.budget,
-            record=True,
+            record=rows_controller,
             brake_on_exit=False,  # the robot has finished: nothing left to stop
             drives=cfg.drives,
+            quiet_gc=quiet,  # (one process: the controller's quiet points serve both)
             **_waits(cfg),
         )
         robot = RobotNode(
@@ -210,9 +294,9 @@ def run_in_process(
             cfg.noise,
             cfg.controller.geometry,
             codec=Codec(),
-            listeners=[counter, *listeners],
+            listeners=[counter],
             lockstep=cfg.lockstep,
-            record=True,
+            record=rows_robot,
             drives=cfg.drives,
             wait_for_controller=DRIVES_START_TIMEOUT if with_drives else 0.0,
             model_error=cfg.model_error,
@@ -223,35 +307,48 @@ def run_in_process(
 
         def controller_main() -> None:
             try:
-                controller.run(stop)
+                # it ends after answering the robot's last frame (not when it notices the
+                # robot is gone): a run that tracked to its end ends TRACKING
+                controller.run(stop, max_ticks=n_samples or None)
             except BaseException as exc:  # noqa: BLE001 - reported by the caller's thread
                 errors.append(exc)
                 stop.set()
 
         worker = threading.Thread(target=controller_main, name="hilbridge-controller")
+        if quiet is not None:
+            quiet.start()  # start-up is done: freeze it, no automatic collection from here
+        else:
+            pauses.start()
         wall0 = time.perf_counter()
         worker.start()
         try:
             robot.run(stop, duration=cfg.duration, on_period=on_period)
+            stop_requested = stop.is_set() and not errors
         finally:
             wall = time.perf_counter() - wall0
             stop.set()
             worker.join(timeout=10.0)
-        # the controller's last frames (e.g. the status after the last tick) are logged too
+        # the last frames (the robot's after the controller's last tick, the controller's
+        # last status) are counted and logged too
         while robot.endpoint.recv_message(0.0) is not None:
+            pass
+        while controller.endpoint.recv_message(0.0) is not None:
             pass
         if errors:
             raise errors[0]
         if worker.is_alive():  # pragma: no cover - the controller polls stop every 0.1 s
             raise RuntimeError("controller thread did not stop")
     finally:
+        if quiet is not None:
+            quiet.stop()
+        pauses.stop()
         for bus in buses:
             bus.shutdown()
 
     sim_s = max(0, robot.k - 1) * period  # time of the last sample
     csum = controller.summary()
     rsum = robot.summary()
-    metrics = tracking_metrics(robot, cfg.controller, cfg.t_ss)
+    metrics = tracking_metrics(robot, cfg.controller, cfg.t_ss, reference_times(robot, controller))
     lat = controller.stats.summary()
     summary: dict[str, Any] = {
         "controller": cfg.controller.controller,
@@ -273,6 +370,8 @@ def run_in_process(
         "watchdog_trips": rsum["watchdog_trips"],
         "safe_stops": csum["safe_stops"],
         "controller_state": csum["state"],
+        "controller_stopped_by": csum["stopped_by"],
+        "stopped_by": "stop" if stop_requested else "duration",
         "lockstep_timeouts": rsum["lockstep_timeouts"],
         "saturated": {**csum["saturated"]},
         "latency_p50_ms": lat.p50_ms,
@@ -281,6 +380,9 @@ def run_in_process(
         "latency_jitter_ms": lat.jitter_ms,
         "overruns": lat.overruns,
         "budget_ms": lat.budget_ms,
+        "quiet_gc": cfg.quiet_gc,
+        "outage": list(cfg.outage) if cfg.outage is not None else None,
+        **pauses.as_dict(),
         "bus_load": counter.bits / sim_s / bitrate if sim_s > 0 else math.nan,
         "bus_bitrate": bitrate,
         "wall_s": wall,

@@ -43,21 +43,30 @@ def run_figure(result: RunResult, *, t_ss: float = 10.0) -> Any:
 
     from hilbridge.core.safety import ControllerState
     from hilbridge.core.trajectory import make_trajectory
+    from hilbridge.nodes.runner import reference_times
 
     robot = result.robot
     ctl = result.controller
     s = result.summary
-    samples = robot.samples
-    ticks = ctl.ticks
-    t = np.array([r.t for r in samples])
-    x = np.array([r.x for r in samples])
-    y = np.array([r.y for r in samples])
-    beta = np.array([r.beta for r in samples])
-    xm = np.array([r.x_meas for r in samples])
-    ym = np.array([r.y_meas for r in samples])
+    # the nodes' numeric histories, as columns
+    rh, ch = robot.history, ctl.history
+    empty = np.zeros(0)
+
+    def rcol(name: str) -> np.ndarray:
+        return rh.column(name) if rh is not None else empty
+
+    def ccol(name: str) -> np.ndarray:
+        return ch.column(name) if ch is not None else empty
+
+    t = rcol("t")
+    x, y, beta = rcol("x"), rcol("y"), rcol("beta")
+    xm, ym = rcol("x_meas"), rcol("y_meas")
+    tc = ccol("t")
+    ticks = len(tc) > 0
     spec = ctl.params.trajectory
     traj = make_trajectory(spec)
-    ref = traj.positions(t)
+    tau = reference_times(robot, ctl)  # the controller's reference time at each sample
+    ref = traj.positions(tau)
 
     fig = Figure(figsize=(11.0, 8.5), dpi=100, layout="constrained")
     gs = fig.add_gridspec(3, 2, height_ratios=[3.0, 1.2, 4.0])
@@ -96,9 +105,7 @@ def run_figure(result: RunResult, *, t_ss: float = 10.0) -> Any:
     ax.tick_params(labelbottom=False)
     names = [c.name for c in sorted(ControllerState)]
     if ticks:
-        ax_state.step(
-            [k.t for k in ticks], [k.state for k in ticks], where="post", color="tab:red", lw=1.0
-        )
+        ax_state.step(tc, ccol("state"), where="post", color="tab:red", lw=1.0)
     ax_state.set_yticks(range(len(names)), names, fontsize=7)
     ax_state.set_ylim(-0.4, len(names) - 0.6)
     ax_state.set_ylabel("controller\nstate")
@@ -107,10 +114,11 @@ def run_figure(result: RunResult, *, t_ss: float = 10.0) -> Any:
 
     ax = fig.add_subplot(gs[2, 0])
     if ticks and len(t):
-        tc = np.array([k.t for k in ticks])
-        ax.plot(tc, [k.out.wheels[0].speed for k in ticks], color="0.5", lw=1.0, label="command")
-        ax.plot(t, [r.speeds[0] for r in samples], color="tab:blue", lw=1.0, label="drive (true)")
-        wd = np.array([any(r.watchdog) for r in samples])
+        ax.plot(tc, ccol("speed_fl"), color="0.5", lw=1.0, label="command")
+        ax.plot(t, rcol("speed_fl"), color="tab:blue", lw=1.0, label="drive (true)")
+        wd = (
+            rcol("watchdog_fl") + rcol("watchdog_fr") + rcol("watchdog_rl") + rcol("watchdog_rr")
+        ) > 0
         if wd.any():
             ax.fill_between(
                 t,
@@ -130,22 +138,14 @@ def run_figure(result: RunResult, *, t_ss: float = 10.0) -> Any:
     ax = fig.add_subplot(gs[2, 1])
     if ticks and len(t):
         # controller tick k answers the robot's sample k (same sensor time base)
-        by_t = {round(k.t * ctl.params.rate_hz): k for k in ticks}
-        idx = [i for i, r in enumerate(samples) if round(r.t * ctl.params.rate_hz) in by_t]
-        kk = [by_t[round(samples[i].t * ctl.params.rate_hz)] for i in idx]
+        rate = ctl.params.rate_hz
+        by_k = {round(tk * rate): j for j, tk in enumerate(tc.tolist())}
+        idx = [i for i, tk in enumerate(t.tolist()) if round(tk * rate) in by_k]
+        jj = [by_k[round(t[i] * rate)] for i in idx]
         ti = t[idx]
-        ax.plot(
-            ti,
-            np.sin(beta[idx]) - [k.out.p3_hat for k in kk],
-            lw=1.0,
-            label=r"$\sin\beta - \hat p_3$",
-        )
-        ax.plot(
-            ti,
-            np.cos(beta[idx]) - [k.out.p4_hat for k in kk],
-            lw=1.0,
-            label=r"$\cos\beta - \hat p_4$",
-        )
+        p3, p4 = ccol("p3_hat"), ccol("p4_hat")
+        ax.plot(ti, np.sin(beta[idx]) - p3[jj], lw=1.0, label=r"$\sin\beta - \hat p_3$")
+        ax.plot(ti, np.cos(beta[idx]) - p4[jj], lw=1.0, label=r"$\cos\beta - \hat p_4$")
         ax.legend(fontsize=8)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel("t (s)")

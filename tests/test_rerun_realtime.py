@@ -1,0 +1,158 @@
+"""Real-time re-run: the controller's timer decisions reconstructed from a capture.
+
+The captures here are made on a simulated clock (tests/cosim.py): the robot runs its real-time
+loop and stalls on purpose, so the capture holds known coasts and stops (command frames sent
+without a new position frame, stamped with the controller's clock). The re-run must
+reproduce every command bit for bit from the capture alone, decide its timing from it, and,
+when the capture's timestamps of a tick are late (a node preempted between deciding and
+sending), reconstruct the decision and say why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import can
+import pytest
+from cosim import cosim_pair  # tests/ is on pythonpath (pyproject)
+
+from hilbridge.codec import Codec
+from hilbridge.core.drive import RobotParams
+from hilbridge.core.params import ControllerParams
+from hilbridge.core.safety import SafetyParams
+from hilbridge.nodes.robot import RobotNode
+from hilbridge.rerun import RerunSetup, decide_timing, rerun
+
+PERIOD = 0.01
+# robot period k -> stall (periods): a late frame, coasts, a stop and a recovery
+STALLS = {50: 1.7, 120: 2.6, 200: 6.3, 320: 0.6}
+
+
+def capture(rate_hz: float = 100.0) -> tuple[list[can.Message], int, int]:
+    """A real-time capture of both nodes (the controller's view, as candump would see it).
+
+    Returns (messages, timer ticks the controller made, its coasts).
+    """
+    period = 1.0 / rate_hz
+    frames: list[can.Message] = []
+    with cosim_pair(
+        ControllerParams(rate_hz=rate_hz),
+        robot=RobotParams(sensor_rate_hz=rate_hz),
+        stamp_controller=True,
+        timestamps=True,  # its event times are the frames' bus timestamps, as on a real bus
+        safety=SafetyParams(sensor_period=period),
+        listeners=[frames.append],
+    ) as (robot, controller, _, sim):
+
+        def script(r: RobotNode) -> None:
+            stall = STALLS.get(r.k)
+            if stall is not None:
+                sim.advance(stall * period)  # the controller keeps running meanwhile
+
+        robot.run(duration=4.0, on_period=script)
+        return frames, controller.timer_ticks, controller.core.coasts
+
+
+def setup(lockstep: bool = False, rate_hz: float = 100.0) -> RerunSetup:
+    return RerunSetup(
+        ControllerParams(rate_hz=rate_hz),
+        SafetyParams(sensor_period=1.0 / rate_hz),
+        lockstep=lockstep,
+        source="test",
+    )
+
+
+def commands(messages: list[can.Message]) -> list[can.Message]:
+    ids = set(Codec().COMMAND_IDS.values())
+    return [m for m in messages if m.arbitration_id in ids]
+
+
+def test_synthetic_capture_with_known_coasts_reruns_exactly() -> None:
+    msgs, timer_ticks, coasts = capture()
+    assert timer_ticks > 5 and coasts > 3  # the stalls made the timer tick
+    res = rerun(msgs, setup())
+    assert res.mismatches == 0, res.first_mismatch
+    assert res.timer_ticks == timer_ticks  # each tick found in the capture
+    assert res.reconstructed == []  # nothing ambiguous
+    assert res.matched == res.recorded == len(commands(msgs)) and res.bit_exact == 1.0
+    # and the same capture re-run as lockstep does not match: the timing matters
+    assert rerun(msgs, setup(lockstep=True)).mismatches > 0
+
+
+def test_late_tick_is_reconstructed_and_explained() -> None:
+    """A timer tick whose commands went out 1.6 periods after its deadline (the controller
+    was preempted while sending): read at face value its time is a later deadline's."""
+    codec = Codec()
+    cmd_ids = set(codec.COMMAND_IDS.values())
+    frames: list[can.Message] = []
+    with cosim_pair(stamp_controller=True, timestamps=True, listeners=[frames.append]) as (
+        robot,
+        controller,
+        clock,
+        sim,
+    ):
+        bus = controller.endpoint.bus
+        state = {"delayed": False}
+
+        def before_send(msg: can.Message) -> None:
+            # the first command of the second timer tick of the silence: 16 ms pass
+            second_tick = controller.k is not None and controller.timer_ticks == 2
+            if msg.arbitration_id == min(cmd_ids) and second_tick and not state["delayed"]:
+                state["delayed"] = True
+                clock.t += 1.6 * PERIOD
+
+        bus.before_send = before_send  # type: ignore[attr-defined]
+
+        def script(r: RobotNode) -> None:
+            if r.k == 100:
+                sim.advance(8.3 * PERIOD)  # a long silence: the controller's timer ticks
+
+        robot.run(duration=2.0, on_period=script)
+    assert state["delayed"]
+    plain = rerun(frames, setup(), reconstruct=False)
+    assert plain.mismatches > 0  # at face value the tick is a later deadline's
+    res = rerun(frames, setup())
+    assert res.mismatches == 0, res.first_mismatch
+    assert len(res.reconstructed) == 1
+    why = res.reconstructed[0]["reason"]
+    assert "after its deadline" in why and "deadline +0" in why, why
+
+
+def test_every_mismatch_has_a_reason() -> None:
+    msgs, _, _ = capture()
+    # another controller's commands: an exact comparison fails, every mismatch explained
+    other = dataclasses.replace(setup(), params=ControllerParams(controller="dfl"))
+    res = rerun(msgs, other)
+    assert res.mismatches > 0
+    assert sum(res.reasons.values()) == res.mismatches
+    assert all(d.reason for d in res.mismatch_list)
+    first = res.mismatch_list[0].reason
+    assert "differs" in first
+    assert any("follows the difference" in r for r in res.reasons)
+
+
+def test_timing_decided_from_the_capture() -> None:
+    msgs, _, _ = capture()
+    d = decide_timing(msgs, PERIOD)
+    assert d.mode == "realtime" and d.source == "auto" and d.rate_hz is None, d
+    # the same capture at 20 Hz: real time, and the rate is the capture's
+    msgs20, _, _ = capture(rate_hz=20.0)
+    d20 = decide_timing(msgs20, PERIOD)
+    assert d20.mode == "realtime" and d20.rate_hz == pytest.approx(20.0), d20
+    res = rerun(msgs20, setup(rate_hz=20.0))
+    assert res.mismatches == 0
+    # lockstep: each frame right after the answer to the last, faster than the sensor
+    squeezed = []
+    t0 = msgs[0].timestamp
+    for m in msgs:
+        squeezed.append(
+            can.Message(
+                timestamp=t0 + (m.timestamp - t0) * 0.03,
+                arbitration_id=m.arbitration_id,
+                data=m.data,
+                is_extended_id=False,
+            )
+        )
+    assert decide_timing(squeezed, PERIOD).mode == "lockstep"
+    assert math.isfinite(d.rate_hz or 0.0)
