@@ -142,16 +142,19 @@ def cosim_pair(
         if stamp_controller:
             c_bus = StampingBus(c_bus, clock)
             buses.append(c_bus)
+        params = params if params is not None else ControllerParams()
         controller = ControllerNode(
             c_bus,
-            params if params is not None else ControllerParams(),
+            params,
             clock=clock,
             record=True,
             brake_on_exit=False,
             **controller_kw,  # type: ignore[arg-type]
         )
         sim.controller = controller
-        node = RobotNode(r_bus, robot, clock=clock, sleep=sim.advance, record=True)
+        node = RobotNode(
+            r_bus, robot, clock=clock, sleep=sim.advance, record=True, rate_hz=params.rate_hz
+        )
         yield node, controller, clock, sim
     finally:
         for bus in reversed(buses):

@@ -18,7 +18,6 @@ import pytest
 from cosim import cosim_pair  # tests/ is on pythonpath (pyproject)
 
 from hilbridge.codec import Codec
-from hilbridge.core.drive import RobotParams
 from hilbridge.core.params import ControllerParams
 from hilbridge.core.safety import SafetyParams
 from hilbridge.nodes.robot import RobotNode
@@ -38,10 +37,8 @@ def capture(rate_hz: float = 100.0) -> tuple[list[can.Message], int, int]:
     frames: list[can.Message] = []
     with cosim_pair(
         ControllerParams(rate_hz=rate_hz),
-        robot=RobotParams(sensor_rate_hz=rate_hz),
         stamp_controller=True,
         timestamps=True,  # its event times are the frames' bus timestamps, as on a real bus
-        safety=SafetyParams(sensor_period=period),
         listeners=[frames.append],
     ) as (robot, controller, _, sim):
 
@@ -56,15 +53,12 @@ def capture(rate_hz: float = 100.0) -> tuple[list[can.Message], int, int]:
 
 def setup(lockstep: bool = False, rate_hz: float = 100.0) -> RerunSetup:
     return RerunSetup(
-        ControllerParams(rate_hz=rate_hz),
-        SafetyParams(sensor_period=1.0 / rate_hz),
-        lockstep=lockstep,
-        source="test",
+        ControllerParams(rate_hz=rate_hz), SafetyParams(), lockstep=lockstep, source="test"
     )
 
 
 def commands(messages: list[can.Message]) -> list[can.Message]:
-    ids = set(Codec().COMMAND_IDS.values())
+    ids = set(Codec().command_ids.values())
     return [m for m in messages if m.arbitration_id in ids]
 
 
@@ -84,7 +78,7 @@ def test_late_tick_is_reconstructed_and_explained() -> None:
     """A timer tick whose commands went out 1.6 periods after its deadline (the controller
     was preempted while sending): read at face value its time is a later deadline's."""
     codec = Codec()
-    cmd_ids = set(codec.COMMAND_IDS.values())
+    cmd_ids = set(codec.command_ids.values())
     frames: list[can.Message] = []
     with cosim_pair(stamp_controller=True, timestamps=True, listeners=[frames.append]) as (
         robot,

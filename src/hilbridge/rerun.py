@@ -866,7 +866,7 @@ def _rerun(
                     run.kind[p] = "input"
                     run.context[p] = (ts, d, period)
             hint = hints.get(p)
-            timer_first: bool | None = None
+            timer_first: bool | None = None  # by event time, as the node's poll() does
             if hint is not None:
                 timer_first = False  # the hint says which ticks come first (if any)
                 if hint.startswith("ticks:"):  # consecutive deadlines: D, D + period, ...

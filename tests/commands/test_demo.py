@@ -205,23 +205,31 @@ def test_a_run_that_ends_normally_is_not_a_fault(
     assert s["safe_stops"] == 0
 
 
-def test_sigint_says_interrupted(channel: str, capsys: pytest.CaptureFixture[str]) -> None:
+def test_sigint_says_interrupted(
+    channel: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Ctrl-C: the run ends cleanly, with "interrupted" in the summary."""
     import os
     import signal
-    import threading
 
+    from hilbridge.nodes.robot import RobotNode
+
+    publish = RobotNode._publish
+
+    def publish_then_ctrl_c(self: RobotNode) -> None:
+        publish(self)
+        if self.k == 50:  # half a second into the run, however long the start took
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(RobotNode, "_publish", publish_then_ctrl_c)
     previous = signal.getsignal(signal.SIGINT)
-    timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
     try:
-        timer.start()
         args = ["demo", "--realtime", "--duration", "60", "--json", "--no-plot"]
         rc = main([*args, "--interface", "virtual", "--channel", channel])
     finally:
-        timer.cancel()
         signal.signal(signal.SIGINT, previous)
     s = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert s["stopped_by"] == "interrupted" and s["interrupted"] is True
     assert s["controller_stopped_by"] == "stop"
-    assert 0 < s["sim_s"] < 60
+    assert 0.4 < s["sim_s"] < 60

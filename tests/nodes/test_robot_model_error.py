@@ -70,8 +70,20 @@ def test_runner_passes_the_lockstep_timeout_to_both_nodes(channel: str) -> None:
     )
     assert res.robot.lockstep_timeout == 7.5  # type: ignore[attr-defined]
     assert res.controller.lockstep_timeout == 7.5  # type: ignore[attr-defined]
+    # None: the nodes' own defaults
+    nodes_own = run_in_process(
+        RunConfig(
+            duration=0.05,
+            lockstep=True,
+            lockstep_timeout=None,
+            bus={"interface": "virtual", "channel": channel},
+        )
+    )
+    assert nodes_own.robot.lockstep_timeout == 1.0  # type: ignore[attr-defined]
+    assert nodes_own.controller.lockstep_timeout == 0.5  # type: ignore[attr-defined]
+    # the default: long (in-process, a stalled machine must not change a lockstep run)
     default = run_in_process(
         RunConfig(duration=0.05, lockstep=True, bus={"interface": "virtual", "channel": channel})
     )
-    assert default.robot.lockstep_timeout == 1.0  # type: ignore[attr-defined]
-    assert default.controller.lockstep_timeout == 0.5  # type: ignore[attr-defined]
+    assert default.robot.lockstep_timeout == 60.0  # type: ignore[attr-defined]
+    assert default.controller.lockstep_timeout == 60.0  # type: ignore[attr-defined]

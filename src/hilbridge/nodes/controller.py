@@ -64,8 +64,8 @@ from hilbridge.core.safety import (
 from hilbridge.drives.base import Drives, drives_class
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
-from hilbridge.sdnotify import SystemdNotifier
 from hilbridge.nodes.history import History, HistoryView
+from hilbridge.sdnotify import SystemdNotifier
 from hilbridge.timing import LatencyStats, QuietGc, sensor_periods
 
 __all__ = ["ControllerNode", "ControllerTick"]
@@ -637,12 +637,12 @@ class ControllerNode:
                 self._last_rx_wall = now
             self._kick_watchdog()
             return False
-        self.handle(msg, time.perf_counter())
+        self.handle(msg, time.perf_counter(), timer_first=None)
         self._kick_watchdog()
         return True
 
     def handle(
-        self, msg: can.Message, t_rx: float | None = None, *, timer_first: bool | None = None
+        self, msg: can.Message, t_rx: float | None = None, *, timer_first: bool | None = False
     ) -> None:
         """Handle one received message: what :meth:`poll` does once it has received one.
 
@@ -657,10 +657,11 @@ class ControllerNode:
         t_rx : float, optional
             When it was received (``time.perf_counter`` s, for the latency statistics);
             default: now.
-        timer_first : bool, optional
-            Real time: whether the timer's tick comes before this frame. None (what
-            :meth:`poll` does): if the frame's event time is at or after the deadline. A
-            re-run that reconstructs the recorded order may say otherwise.
+        timer_first : bool or None
+            Real time: whether the timer's tick comes before this frame. False (default):
+            no tick (the caller makes the timer's decisions). None (what :meth:`poll` and
+            the re-run do): a tick first if the frame's event time is at or after the
+            timer's deadline (it was due before the frame arrived). True: a tick first.
         """
         if t_rx is None:
             t_rx = time.perf_counter()

@@ -133,7 +133,7 @@ def reference_times(robot: RobotNode, controller: ControllerNode) -> np.ndarray:
     (``trajectory.on_stop = "hold"``). Samples without a tick of their own (lost or late
     frames) are interpolated between ticks. Without a controller history: the samples' times.
     """
-    rh, ch = robot.history, controller.history
+    ch = controller.history
     t = _controller_times(robot)
     if ch is None or not len(ch):
         return t
