@@ -18,12 +18,24 @@ from hilbridge.core.kinematics import wheel_setpoints_at
 from hilbridge.core.params import ControllerParams, NoiseParams, SimParams
 from hilbridge.core.pipeline import ControllerCore, TickOutput, WheelSetpoint
 from hilbridge.core.simulate import simulate
+from hilbridge.core.trajectory import RefPoint
 
 
 def generic_control(self: ControllerCore, t: float, dt: float) -> TickOutput:
     """What ``_control`` computes, with plain records and the kinematics library."""
     lim = self._lim
-    ref = self._traj.ref(t)
+    t_ref = self._t_ref
+    ref = self._traj.ref(t_ref)
+    sigma, ds = self._sigma, self._dsigma
+    if sigma < 1.0:  # resuming after a stop (trajectory.on_stop = "hold"): r(tau(t))
+        ref = RefPoint(
+            ref.x,
+            ref.y,
+            sigma * ref.dx,
+            sigma * ref.dy,
+            sigma * sigma * ref.ddx + ds * ref.dx,
+            sigma * sigma * ref.ddy + ds * ref.dy,
+        )
     x_f, y_f = self._pf.x, self._pf.y
     p3, p4 = self._obs.p3, self._obs.p4
     zeta = self._zeta
@@ -57,8 +69,9 @@ def generic_control(self: ControllerCore, t: float, dt: float) -> TickOutput:
         if not math.isfinite(a):
             a = prev[i]
         wheels.append(WheelSetpoint(s, a))
-        angles[i] = a
+        speeds[i], angles[i] = s, a
     self._angles = (angles[0], angles[1], angles[2], angles[3])
+    self._speeds = (speeds[0], speeds[1], speeds[2], speeds[3])
     self._f = f
     self._v_held, self._omega_held = v, omega
     fin = pipeline._fin
@@ -74,6 +87,7 @@ def generic_control(self: ControllerCore, t: float, dt: float) -> TickOutput:
         e_x=fin(x_f - ref.x),
         e_y=fin(y_f - ref.y),
         saturated=sat,
+        t_ref=t_ref,
     )
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from figure_checks import check_figure
@@ -54,14 +52,17 @@ def test_reference_on_top_of_the_robot_path(result: RunResult) -> None:
 def test_zero_error_is_not_drawn_at_a_floor(result: RunResult) -> None:
     # the robot's first sample put exactly on the reference: that exact-zero error must be
     # left out of the log axis, not drawn at a made-up floor
-    samples = result.robot.samples
-    first = samples[0]
-    xr, yr = make_trajectory(result.controller.params.trajectory).ref(first.t)[:2]
-    samples[0] = dataclasses.replace(first, x=float(xr), y=float(yr))
+    history = result.robot.history
+    assert history is not None
+    row = history.row(0)  # a view: the plot reads the history's columns
+    first = row.copy()
+    jx, jy = history.columns.index("x"), history.columns.index("y")
+    xr, yr = make_trajectory(result.controller.params.trajectory).ref(row[0])[:2]
+    row[jx], row[jy] = xr, yr
     try:
         fig = run_figure(result)
     finally:
-        samples[0] = first
+        row[:] = first
     error = next(ax for ax in fig.axes if ax.get_yscale() == "log")
     line = error.get_lines()[0]
     y = np.asarray(line.get_ydata(), dtype=float)

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from hilbridge.config import Config, apply_overrides, config_from_args, load_config
-    from hilbridge.logs import LogError, load_sidecar, read_log
+    from hilbridge.logs import load_sidecar
     from hilbridge.rerun import (
         RerunError,
         RerunSetup,
