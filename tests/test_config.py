@@ -236,6 +236,25 @@ def test_a_recorded_table_with_retired_keys_is_upgraded_with_notes() -> None:
     assert upgrade_recorded(current) == (current, ())
 
 
+def test_a_recorded_table_without_on_stop_gets_the_behaviour_it_was_recorded_with() -> None:
+    """Recordings from before trajectory.on_stop ran the reference on during stops."""
+    table = to_mapping(Config())
+    del table["controller"]["trajectory"]["on_stop"]
+    upgraded, notes = upgrade_recorded(table)
+    assert "on_stop" not in table["controller"]["trajectory"]  # the input is not modified
+    assert upgraded["controller"]["trajectory"]["on_stop"] == "catch_up"
+    assert Config().controller.trajectory.on_stop == "hold"  # not the default
+    assert notes == (
+        "config.controller.trajectory.on_stop = 'catch_up' added: recorded before the "
+        "setting existed, and that is what the run did",
+    )
+    # and with a retired key too: both notes
+    table["safety"]["sensor_period"] = 0.01
+    assert len(upgrade_recorded(table)[1]) == 2
+    # a table that does not record the trajectory at all is left to the loader's defaults
+    assert upgrade_recorded({"controller": {"rate_hz": 50}}) == ({"controller": {"rate_hz": 50}}, ())
+
+
 def test_upgrading_a_bad_recorded_table_leaves_the_error_to_the_loader() -> None:
     bad = {"controller": {"rate_hz": "fast"}, "safety": {"sensor_period": 0.01}}
     upgraded, notes = upgrade_recorded(bad)

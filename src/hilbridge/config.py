@@ -63,6 +63,7 @@ __all__ = [
     "to_mapping",
     "upgrade_recorded",
     "RETIRED_KEYS",
+    "ADDED_KEYS",
     "RetiredKey",
 ]
 
@@ -413,6 +414,15 @@ RETIRED_KEYS: dict[str, RetiredKey] = {
 }
 
 
+#: Settings added since the first sidecars whose default is not what a recording without
+#: them did, with the value that is (dotted, from the top). :func:`upgrade_recorded` puts it
+#: in a recorded table that lacks the key, with a note, so that a re-run does what the run did.
+ADDED_KEYS: dict[str, object] = {
+    # the reference stood still during stops from issue 15 on; before, it ran on
+    "controller.trajectory.on_stop": "catch_up",
+}
+
+
 def upgrade_recorded(
     table: Mapping[str, object], prefix: str = "config"
 ) -> tuple[dict[str, Any], tuple[str, ...]]:
@@ -423,7 +433,9 @@ def upgrade_recorded(
     dropped with a note that gives its recorded value and the value this hilbridge derives
     instead, and says so when the two disagree (a recording from an inconsistent
     configuration: what it did then is not what a re-run does now). Nothing else changes;
-    :func:`from_mapping` reports any other problem of the table.
+    :func:`from_mapping` reports any other problem of the table. A setting added since whose
+    default is not what the recording did (:data:`ADDED_KEYS`) is put in with that value,
+    also with a note.
 
     Parameters
     ----------
@@ -437,11 +449,21 @@ def upgrade_recorded(
     table : dict
         A copy without the retired keys.
     notes : tuple of str
-        One per key dropped (empty when the table was already current).
+        One per key added or dropped (empty when the table was already current).
     """
-    upgraded: dict[str, Any] = {
-        k: dict(v) if isinstance(v, Mapping) else v for k, v in table.items()
-    }
+    upgraded: dict[str, Any] = _copy_tables(table)
+    added: list[str] = []
+    for key, then in ADDED_KEYS.items():
+        *parents, name = key.split(".")
+        sub: Any = upgraded
+        for part in parents:
+            sub = sub.get(part) if isinstance(sub, dict) else None
+        if isinstance(sub, dict) and name not in sub:  # the table is there, the key is not
+            sub[name] = then
+            added.append(
+                f"{_join(prefix, key)} = {then!r} added: recorded before the setting "
+                "existed, and that is what the run did"
+            )
     dropped: list[tuple[str, object]] = []
     for key in RETIRED_KEYS:
         section, name = key.split(".")
@@ -449,7 +471,7 @@ def upgrade_recorded(
         if isinstance(sub, dict) and name in sub:
             dropped.append((key, sub.pop(name)))
     if not dropped:
-        return upgraded, ()
+        return upgraded, tuple(added)
     try:
         current: Config | None = from_mapping(Config, upgraded, prefix)
     except ConfigError:
@@ -477,7 +499,12 @@ def upgrade_recorded(
                 f"{where} = {value!r} dropped: no longer a setting, and it DISAGREES with "
                 f"{retired.now} = {derived:g}, which is used instead"
             )
-    return upgraded, tuple(notes)
+    return upgraded, (*added, *notes)
+
+
+def _copy_tables(table: Mapping[str, object]) -> dict[str, Any]:
+    """A copy of nested tables (the values other than tables are shared)."""
+    return {k: _copy_tables(v) if isinstance(v, Mapping) else v for k, v in table.items()}
 
 
 def _build(cls: type[T], table: Mapping[str, object], prefix: str) -> T:

@@ -338,6 +338,9 @@ def test_a_log_recorded_before_the_rate_was_stored_once_reruns_exact(
     side = sidecar_path(OLD_LOG)
     assert captured.err.splitlines() == [
         f"hilbridge rerun: warning: {side}: recorded by an older hilbridge: "
+        "config.controller.trajectory.on_stop = 'catch_up' added: recorded before the "
+        "setting existed, and that is what the run did",
+        f"hilbridge rerun: warning: {side}: recorded by an older hilbridge: "
         "config.robot.sensor_rate_hz = 100.0 dropped: no longer a setting, "
         "controller.rate_hz = 100 gives the same",
         f"hilbridge rerun: warning: {side}: recorded by an older hilbridge: "
