@@ -252,7 +252,8 @@ def test_a_recorded_table_without_on_stop_gets_the_behaviour_it_was_recorded_wit
     table["safety"]["sensor_period"] = 0.01
     assert len(upgrade_recorded(table)[1]) == 2
     # a table that does not record the trajectory at all is left to the loader's defaults
-    assert upgrade_recorded({"controller": {"rate_hz": 50}}) == ({"controller": {"rate_hz": 50}}, ())
+    bare = {"controller": {"rate_hz": 50}}
+    assert upgrade_recorded(bare) == (bare, ())
 
 
 def test_upgrading_a_bad_recorded_table_leaves_the_error_to_the_loader() -> None:

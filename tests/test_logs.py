@@ -638,6 +638,8 @@ def test_an_older_sidecar_is_upgraded_as_it_is_read() -> None:
     side = read_sidecar(OLD_LOG)
     assert side is not None and side["schema"] == raw["schema"] == SIDECAR_SCHEMA
     assert side[UPGRADE_NOTES] == [
+        "config.controller.trajectory.on_stop = 'catch_up' added: recorded before the "
+        "setting existed, and that is what the run did",
         "config.robot.sensor_rate_hz = 100.0 dropped: no longer a setting, "
         "controller.rate_hz = 100 gives the same",
         "config.safety.sensor_period = 0.01 dropped: no longer a setting, "
@@ -647,6 +649,7 @@ def test_an_older_sidecar_is_upgraded_as_it_is_read() -> None:
     config = side["run"]["config"]
     del raw["run"]["config"]["robot"]["sensor_rate_hz"]
     del raw["run"]["config"]["safety"]["sensor_period"]
+    raw["run"]["config"]["controller"]["trajectory"]["on_stop"] = "catch_up"
     assert config == raw["run"]["config"]  # all else as recorded
     assert {k: v for k, v in side.items() if k != UPGRADE_NOTES} == raw
     loaded = from_mapping(Config, config, "config")

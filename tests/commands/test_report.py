@@ -253,7 +253,7 @@ def test_report_of_a_log_recorded_before_the_rate_was_stored_once(
     out = tmp_path / "report"
     assert cli(["report", str(OLD_LOG), "-o", str(out), "--no-plots"]) == 0
     err = capsys.readouterr().err
-    assert err.count("warning: ") == err.count("recorded by an older hilbridge: ") == 2, err
+    assert err.count("warning: ") == err.count("recorded by an older hilbridge: ") == 3, err
     summary = (out / "summary.md").read_text()
     assert "- recorded by `hilbridge demo`" in summary and "rate 100 Hz" in summary
     for key, now in (
