@@ -1,7 +1,8 @@
 """Mutation testing of the safety-critical modules, module by module (issue 16).
 
-    nice -n 10 .venv/bin/python tools/mutation.py               # every module, then the table
-    nice -n 10 .venv/bin/python tools/mutation.py hilbridge.core.safety   # one module
+    nice -n 19 .venv/bin/python tools/mutation.py               # every module, then the table
+    nice -n 19 .venv/bin/python tools/mutation.py hilbridge.core.safety   # one module
+    nice -n 19 .venv/bin/python tools/mutation.py --unresolved hilbridge.codec  # after new tests
     .venv/bin/python tools/mutation.py --report                 # the table of the last runs
 
 Runs ``mutmut run "<module>.*"`` (configured in pyproject.toml: ``[tool.mutmut]`` and, per
@@ -18,6 +19,16 @@ that line (mutant numbers shift when a function changes: a stale entry is report
 mutant counts as a survivor again). They are excluded from the score and listed apart.
 (mutmut itself only skips whole lines, ``# pragma: no mutate``, which would also drop the
 killable mutants of the same line.)
+
+``--unresolved`` runs only the module's mutants that no earlier run killed (survivors, not
+covered, not run yet): after adding tests, the kills of the last run stand (more tests cannot
+un-kill a mutant; mutmut itself resets the verdicts of a function whose code or whose tests
+changed).
+
+"Before" scores (issue 16's closing note: the tests of an older commit against the current
+code): a copy of the current tree with ``tests/`` from that commit (mechanical renames only,
+say which), the current ``tests/conftest.py``, ``pyproject.toml`` and ``tools/``, and the same
+command run in that copy (``.venv`` of the worktree; it runs mutmut in its own ``mutants/``).
 
 Exit status 1 if a module scores below ``--min-score`` (default 90 %). Not in CI: a full
 run takes tens of minutes on two cores.
@@ -79,8 +90,16 @@ def mutant_source(name: str) -> str | None:
     for i, line in enumerate(lines):
         if line.lstrip().startswith(f"def {func}("):
             indent = len(line) - len(line.lstrip())
-            body = [line]
-            for nxt in lines[i + 1 :]:
+            # the signature may span lines (its closing ") -> T:" is at the def's indent)
+            depth, j = 0, i
+            while True:
+                depth += lines[j].count("(") + lines[j].count("[")
+                depth -= lines[j].count(")") + lines[j].count("]")
+                if depth <= 0 or j + 1 == len(lines):
+                    break
+                j += 1
+            body = lines[i : j + 1]
+            for nxt in lines[j + 1 :]:
                 if nxt.strip() and len(nxt) - len(nxt.lstrip()) <= indent:
                     break
                 body.append(nxt)
@@ -113,11 +132,25 @@ def results(names: list[str]) -> dict[str, dict[str, int | None]]:
     return out
 
 
-def run(module: str, max_children: int) -> tuple[float, int]:
-    """``mutmut run "<module>.*"``; wall time (s) and exit status."""
+def unresolved(module: str) -> list[str]:
+    """The mutants of ``module`` that no earlier run killed (survived, no tests, not run)."""
+    codes = results(modules())[module]
+    return sorted(m for m, c in codes.items() if c is None or c in SURVIVED | NO_TESTS)
+
+
+def run(module: str, max_children: int, only_unresolved: bool = False) -> tuple[float, int]:
+    """``mutmut run "<module>.*"`` (or the unresolved mutants by name); wall time (s), status."""
     cmd = [str(Path(sys.executable).with_name("mutmut")), "run"]
-    cmd += ["--max-children", str(max_children), f"{module}.*"]
-    print(f"+ {' '.join(cmd)}", flush=True)
+    names = unresolved(module) if only_unresolved else [f"{module}.*"]
+    if not names:
+        return 0.0, 0
+    cmd += ["--max-children", str(max_children), *names]
+    print(
+        f"+ {' '.join(cmd[:5])} ... ({len(names)} names)"
+        if only_unresolved
+        else f"+ {' '.join(cmd)}",
+        flush=True,
+    )
     t0 = time.monotonic()
     rc = subprocess.call(cmd, cwd=ROOT, stdout=subprocess.DEVNULL)
     return time.monotonic() - t0, rc
@@ -161,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("modules", nargs="*", help="modules to run (default: all configured)")
     parser.add_argument("--report", action="store_true", help="only print the last results")
+    parser.add_argument(
+        "--unresolved", action="store_true", help="run only the mutants no earlier run killed"
+    )
     parser.add_argument("--max-children", type=int, default=2, help="parallel mutants")
     parser.add_argument("--min-score", type=float, default=90.0, help="percent per module")
     args = parser.parse_args(argv)
@@ -171,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     times: dict[str, Any] = json.loads(TIMES.read_text()) if TIMES.exists() else {}
     if not args.report:
         for module in args.modules or names:
-            wall, rc = run(module, args.max_children)
+            wall, rc = run(module, args.max_children, args.unresolved)
             with open("/proc/loadavg") as f:
                 load = " ".join(f.read().split()[:3])
             times[module] = {"wall_s": round(wall, 1), "rc": rc, "loadavg": load}
