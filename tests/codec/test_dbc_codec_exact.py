@@ -1,0 +1,131 @@
+"""DbcCodec's introspection, exactly as the DBC says (found by mutation testing, issue 16).
+
+The bus-load budget (``hilbridge busload``, ``hilbridge idplan``) reads :meth:`message_info`;
+receive filters read :meth:`receive_ids`; ``report``'s signals.csv reads
+:meth:`signal_values`. The specification of each is the DBC text itself.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import can
+import pytest
+
+from hilbridge.codec import Codec, DbcCodec, MessageInfo, default_dbc_path
+from hilbridge.codec.odrive import OdriveCodec
+
+# a drive-style DBC written for node 0 (IDs (node_id << 5) | command), with an extended
+# message and a value table
+DRIVE_DBC = """VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: MASTER AXIS
+
+BO_ 13 Set_Input_Vel: 8 MASTER
+ SG_ Input_Vel : 0|32@1- (0.001,0) [-100|100] "rev/s" AXIS
+ SG_ Input_Torque_FF : 32|32@1- (0.001,0) [-10|10] "Nm" AXIS
+
+BO_ 1 Heartbeat: 8 AXIS
+ SG_ Axis_Error : 0|32@1+ (1,0) [0|4294967295] "" MASTER
+ SG_ Axis_State : 32|8@1+ (1,0) [0|13] "" MASTER
+
+BO_ 2147484672 Ext_Status: 8 AXIS
+ SG_ Temp : 0|8@1+ (1,0) [0|255] "degC" MASTER
+
+VAL_ 1 Axis_State 1 "IDLE" 8 "CLOSED_LOOP_CONTROL" ;
+"""
+NODE3 = 3 << 5
+
+
+def drive_codec() -> DbcCodec:
+    return DbcCodec("drive.dbc", text=DRIVE_DBC, id_offset=NODE3)
+
+
+def test_message_info_is_the_hilbridge_dbc() -> None:
+    """Cycle times (GenMsgCycleTime), tick dividers (HilTickDivider, 0 = fixed period: the
+    heartbeats), E2E data IDs (HilE2EDataID of the protected ones), DLCs and senders."""
+    wheel = [
+        MessageInfo(f"WheelCmd_{u}", 0x101 + i, 6, 10, 1, False, 33 + i, ("CONTROLLER",))
+        for i, u in enumerate(("FL", "FR", "RL", "RR"))
+    ]
+    status = [
+        MessageInfo(f"DriveStatus_{u}", 0x120 + i, 5, 20, 2, False, None, (f"DU_{u}",))
+        for i, u in enumerate(("FL", "FR", "RL", "RR"))
+    ]
+    assert Codec().message_info() == (
+        *wheel,
+        MessageInfo("Position", 0x110, 8, 10, 1, False, 49, ("LOC_SENSOR",)),
+        *status,
+        MessageInfo("ControllerStatus", 0x130, 8, 20, 2, False, None, ("CONTROLLER",)),
+        MessageInfo("Heartbeat_Controller", 0x681, 2, 100, 0, False, None, ("CONTROLLER",)),
+        MessageInfo("Heartbeat_Robot", 0x682, 2, 100, 0, False, None, ("ROBOT",)),
+    )
+
+
+def test_message_info_with_an_id_offset_keeps_the_e2e_data_ids() -> None:
+    codec = DbcCodec(Codec().dbc_path, id_offset=0x10)
+    rows = {i.name: i for i in codec.message_info()}
+    assert rows["WheelCmd_FL"].frame_id == 0x111 and rows["WheelCmd_FL"].e2e_data_id == 33
+    assert rows["Position"].frame_id == 0x120 and rows["Position"].e2e_data_id == 49
+
+
+def test_message_info_of_a_dbc_without_cycle_times_or_e2e() -> None:
+    assert drive_codec().message_info() == (
+        MessageInfo("Heartbeat", NODE3 | 1, 8, 0, 0, False, None, ("AXIS",)),
+        MessageInfo("Set_Input_Vel", NODE3 | 13, 8, 0, 0, False, None, ("MASTER",)),
+        MessageInfo("Ext_Status", 0x400 + NODE3, 8, 0, 0, True, None, ("AXIS",)),
+    )
+    assert all(i.cycle_time_ms == 0 for i in OdriveCodec().message_info())
+
+
+def test_receive_ids_and_names_follow_the_id_offset() -> None:
+    codec = drive_codec()
+    assert codec.receive_ids(["AXIS"]) == (NODE3 | 13,)
+    assert codec.receive_ids(["MASTER"]) == (NODE3 | 1,)  # the extended message is not
+    assert codec.message_name(NODE3 | 1) == "Heartbeat"
+    assert codec.message_name(1) is None and codec.message_name(0x7FF) is None
+
+
+def test_signal_values_gives_choices_as_numbers_and_empty_units() -> None:
+    codec = drive_codec()
+    data = bytes([7, 0, 0, 0, 8, 0, 0, 0])  # Axis_State 8 = "CLOSED_LOOP_CONTROL"
+    msg = can.Message(arbitration_id=NODE3 | 1, data=data, is_extended_id=False)
+    got = codec.signal_values(msg)
+    assert got == ("Heartbeat", [("Axis_Error", 7, ""), ("Axis_State", 8, "")])
+    assert type(got[1][1][1]) is int
+
+
+@pytest.mark.parametrize(
+    "kind", ["error", "remote", "fd", "extended"], ids=["error", "remote", "fd", "extended"]
+)
+def test_signal_values_is_none_for_each_kind_of_non_data_frame(kind: str) -> None:
+    """Each flag alone (on a standard ID of the DBC with a full-length payload) gives None."""
+    codec = Codec()
+    flags = {
+        "error": {"is_error_frame": True},
+        "remote": {"is_remote_frame": True},
+        "fd": {"is_fd": True},
+        "extended": {"is_extended_id": True},
+    }[kind]
+    kw: dict[str, bool] = {"is_extended_id": False, **flags}
+    msg = can.Message(arbitration_id=codec.position_id, data=bytes(8), check=False, **kw)
+    msg.data, msg.dlc = bytearray(8), 8  # python-can drops a remote frame's data: put it back
+    assert codec.signal_values(msg) is None
+
+
+def test_default_dbc_path_prefers_the_wheels_packaged_file(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """In a wheel the DBC is ``hilbridge/data/hilbridge.dbc`` (pyproject force-include)."""
+    import importlib.resources
+
+    (tmp_path / "hilbridge" / "data").mkdir(parents=True)
+    (tmp_path / "hilbridge" / "data" / "hilbridge.dbc").write_text("packaged")
+    (tmp_path / "hilbridge" / "hilbridge.dbc").write_text("not this one")
+    monkeypatch.delenv("HILBRIDGE_DBC", raising=False)
+    monkeypatch.setattr(importlib.resources, "files", lambda package: tmp_path / package)
+    assert default_dbc_path() == tmp_path / "hilbridge" / "data" / "hilbridge.dbc"
