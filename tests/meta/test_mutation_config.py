@@ -6,6 +6,7 @@ edited would otherwise silently shrink what ``tools/mutation.py`` checks.
 
 from __future__ import annotations
 
+import ast
 import fnmatch
 import re
 import tomllib
@@ -65,17 +66,32 @@ def test_selected_tests_cover_the_per_module_tests() -> None:
             assert any(p.startswith(s) for s in selection), f"{module}: {p} not selected"
 
 
-def test_each_equivalent_mutant_entry_matches_exactly_one_line() -> None:
-    """``do_not_mutate_patterns`` (the equivalent mutants): each names one line of code.
+def _functions(path: Path) -> set[str]:
+    """mutmut's names of the functions of a file: ``x_f``, methods ``xǁClassǁmethod``."""
+    names = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            names.add(f"x_{node.name}")
+        elif isinstance(node, ast.ClassDef):
+            for item in node.body:
+                if isinstance(item, ast.FunctionDef | ast.AsyncFunctionDef):
+                    names.add(f"x\u01c1{node.name}\u01c1{item.name}")
+    return names
 
-    A pattern that matches nothing is stale (the line changed: look at its mutants again); one
-    that matches several lines would exclude mutants nobody looked at.
+
+def test_each_equivalent_mutant_entry_names_a_mutated_function_and_says_why() -> None:
+    """``[tool.hilbridge.mutation.equivalent]``: each entry is a mutant of a function that
+    exists in a mutated file, with its mutated line and a reason.
+
+    (Whether mutmut's mutant of that number still holds that line needs the mutants;
+    ``tools/mutation.py`` checks it on every run and reports a stale entry.)
     """
-    lines = [
-        (p.relative_to(ROOT), n, line)
-        for p in _mutated_files()
-        for n, line in enumerate(p.read_text().splitlines(), 1)
-    ]
-    for pattern in MUTMUT.get("do_not_mutate_patterns", []):
-        hits = [(str(f), n) for f, n, line in lines if re.search(pattern, line)]
-        assert len(hits) == 1, (pattern, hits)
+    functions = {_module(p): _functions(p) for p in _mutated_files()}
+    entries = CONFIG["hilbridge"]["mutation"].get("equivalent", {})
+    assert entries
+    for name, entry in entries.items():
+        match = re.fullmatch(r"(.+?)\.(x(?:_|\u01c1).+)__mutmut_\d+", name)
+        assert match, name
+        module, function = match.groups()
+        assert function in functions.get(module, set()), f"{name}: no such mutated function"
+        assert set(entry) == {"line", "why"} and entry["line"].strip() and entry["why"].strip()
