@@ -11,7 +11,11 @@ sending), reconstruct the decision and say why.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import can
 import pytest
@@ -150,3 +154,49 @@ def test_timing_decided_from_the_capture() -> None:
         )
     assert decide_timing(squeezed, PERIOD).mode == "lockstep"
     assert math.isfinite(d.rate_hz or 0.0)
+
+
+def test_capture_with_a_sensor_outage_converted_by_logconvert_reruns_exactly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A real-time .blf with a 0.5 s sensor outage (SAFE_STOP, hold, recovery), converted to
+    candump format by python-can's logconvert, re-runs bit for bit with ``--timing auto`` and
+    no sidecar: the timer decisions of the outage are reconstructed from the capture."""
+    from hilbridge.cli import main
+    from hilbridge.logs import RunLog
+
+    blf = tmp_path / "run.blf"
+    with (
+        RunLog(blf, {"command": "test", "mode": "realtime"}) as run_log,
+        cosim_pair(stamp_controller=True, timestamps=True, listeners=[run_log]) as (
+            robot,
+            controller,
+            _,
+            _,
+        ),
+    ):
+
+        def script(r: RobotNode) -> None:
+            # after publishing frame k: frames 200 .. 249 (2.0 s to 2.5 s) are not sent
+            r.sensor_fault = "silent" if 199 <= r.k < 249 else None
+
+        robot.run(duration=4.0, on_period=script)
+        stops = controller.core.stops
+        safe_stops = sum(
+            1 for tr in controller.safety.transitions if tr.to_state.name == "SAFE_STOP"
+        )
+    assert stops > 10 and safe_stops == 1  # the outage stopped the robot, once
+    log = tmp_path / "run.log"
+    # as a user converts it: python -m can.logconvert run.blf run.log
+    subprocess.run([sys.executable, "-m", "can.logconvert", str(blf), str(log)], check=True)
+    assert not log.with_name("run.log.json").exists()  # no sidecar: the capture alone
+    capsys.readouterr()
+    status = main(["rerun", str(log), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["timing"]["mode"] == "realtime" and out["timing"]["source"] == "auto", out["timing"]
+    assert out["timer_ticks"] > 10
+    assert out["mismatches"] == 0 and out["matched"] == out["recorded"] > 1500, out["reasons"]
+    assert status == 0
+    # (and the timing matters: the same capture re-run on sensor time does not match)
+    assert main(["rerun", str(log), "--json", "--timing", "lockstep"]) == 1
+    assert json.loads(capsys.readouterr().out)["mismatches"] > 0

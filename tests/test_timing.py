@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 
 import pytest
 
@@ -68,3 +69,26 @@ def test_latency_budget_must_be_positive(budget: float) -> None:
     with pytest.raises(ValueError, match="budget"):
         LatencyStats(budget)
     assert LatencyStats(float("inf")).record(1e9) is False  # inf: no overruns
+
+
+def _rss_kib() -> int:
+    with open("/proc/self/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise AssertionError("no VmRSS")  # pragma: no cover
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/status")
+def test_latency_ring_is_resident_from_the_start() -> None:
+    """The ring's memory is touched at construction, not tick by tick during the run (a
+    long run's RSS would creep up by 8 bytes a tick until the window is full)."""
+    window = 2_000_000  # 16 MB of float64
+    before = _rss_kib()
+    stats = LatencyStats(budget=1.0, window=window)
+    grown = _rss_kib() - before
+    assert grown >= 0.9 * window * 8 / 1024, grown
+    before = _rss_kib()
+    for _ in range(window // 2):
+        stats.record(0.001)
+    assert _rss_kib() - before < 0.05 * window * 8 / 1024  # recording touches nothing new

@@ -187,8 +187,10 @@ class LatencyStats:
         if not (isinstance(window, int) and window >= 1):
             raise ValueError(f"window: must be an integer >= 1, got {window!r}")
         self.budget = budget
-        # a preallocated ring (written in place: recording keeps no Python object)
-        self._ring = np.zeros(window)
+        # a preallocated ring (written in place: recording keeps no Python object), filled
+        # now (np.zeros' pages would become resident one by one as the run writes them:
+        # RSS creeping up by 8 bytes a tick until the ring is full)
+        self._ring = np.full(window, 0.0)
         self._ring_mv: Any = memoryview(self._ring)  # type: ignore[arg-type]  # float items
         self.window = window
         self.count = 0
