@@ -200,3 +200,46 @@ def test_capture_with_a_sensor_outage_converted_by_logconvert_reruns_exactly(
     # (and the timing matters: the same capture re-run on sensor time does not match)
     assert main(["rerun", str(log), "--json", "--timing", "lockstep"]) == 1
     assert json.loads(capsys.readouterr().out)["mismatches"] > 0
+
+
+def test_sensor_rate_from_the_counters_despite_missed_deadlines() -> None:
+    """The stalls make the robot miss deadlines (counters skipped): the rate is still its own."""
+    from hilbridge.rerun import sensor_rate
+
+    msgs, _, _ = capture()
+    assert sensor_rate(msgs) == 100.0
+    msgs20, _, _ = capture(rate_hz=20.0)
+    assert sensor_rate(msgs20) == 20.0
+    # every other position frame lost on its way: the spacing doubles, the rate does not
+    pos_id = Codec().position_id
+    thinned, n = [], 0
+    for m in msgs20:
+        if m.arbitration_id == pos_id:
+            n += 1
+            if n % 2:
+                continue
+        thinned.append(m)
+    assert sensor_rate(thinned) == 20.0
+    assert sensor_rate(msgs20[:5]) is None  # too few frames to tell
+
+
+def test_timing_realtime_option_reruns_a_capture_at_its_own_rate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--timing realtime`` on a 20 Hz capture without a sidecar: the capture's rate, not the
+    configured 100 Hz (which would make every tick's time wrong)."""
+    from hilbridge.cli import main
+
+    msgs, _, _ = capture(rate_hz=20.0)
+    log = tmp_path / "capture20.log"
+    with can.Logger(log) as writer:
+        for m in msgs:
+            writer.on_message_received(m)
+    capsys.readouterr()
+    status = main(["rerun", str(log), "--timing", "realtime", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["parameters"] == "capture" and out["lockstep"] is False
+    assert out["mismatches"] == 0 and out["matched"] == out["recorded"] > 0, out["reasons"]
+    assert status == 0
+    # at the configured rate it does not match: the rate taken from the capture mattered
+    assert main(["rerun", str(log), "--timing", "realtime", "--set", "controller.rate_hz=100"]) == 1

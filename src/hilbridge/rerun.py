@@ -45,9 +45,11 @@ import can
 
 from hilbridge import transport
 from hilbridge.codec import (
+    COUNTER_MODULO,
     NODE_CONTROLLER,
     Codec,
     DriveUnit,
+    PositionFrame,
     Rejection,
     WheelCommandFrame,
 )
@@ -550,12 +552,54 @@ def decide_timing(
     # jitter is only evidence; idling on the bus is what a lockstep run never does)
     if idle_m >= 0.6 or (not math.isfinite(idle_m) and jitter <= 0.05):
         rate = None
-        if abs(med / period - 1.0) > 0.05:
-            hz = 1.0 / med
-            rate = float(round(hz)) if abs(hz - round(hz)) <= 0.02 * hz else hz
+        seen = sensor_rate(messages, codec)
+        if seen is None:
+            seen = 1.0 / med
+        if abs(seen * period - 1.0) > 0.05:
+            rate = seen
             what += f"; a {rate:g} Hz sensor, not the configured {1.0 / period:g} Hz"
         return TimingDecision("realtime", "auto", rate, f"{what}: a sensor on a clock")
     return TimingDecision("lockstep", "auto", None, f"{what}: paced by the machine")
+
+
+def sensor_rate(messages: Sequence[can.Message], codec: Codec | None = None) -> float | None:
+    """The localisation sensor's rate (Hz) seen in a real-time capture.
+
+    Each two consecutive position frames give one period: their time apart over their E2E
+    counter step (a frame the sensor could not send used up its counter), so the deadlines
+    a loaded machine missed do not lengthen it, as they do the frames' spacing; the median
+    of those, rounded to a whole number of Hz within 2 %. None with fewer than 10 pairs.
+
+    Parameters
+    ----------
+    messages : sequence of can.Message
+        The capture.
+    codec : Codec, optional
+        For the position ID (default: a new one on the default DBC); the counters are read
+        with a codec of its own.
+    """
+    pos_id = (codec if codec is not None else Codec()).position_id
+    reader = Codec()
+    periods: list[float] = []
+    last: tuple[float, int] | None = None
+    for m in sorted(
+        (m for m in messages if m.arbitration_id == pos_id and not m.is_error_frame),
+        key=lambda m: m.timestamp,
+    ):
+        item = reader.decode(m)
+        if not isinstance(item, PositionFrame):
+            continue
+        if last is not None:
+            step = (item.counter - last[1]) % COUNTER_MODULO
+            dt = m.timestamp - last[0]
+            if step and dt > 0.0:
+                periods.append(dt / step)
+        last = (m.timestamp, item.counter)
+    if len(periods) < 10:
+        return None
+    periods.sort()
+    hz = 1.0 / periods[len(periods) // 2]
+    return float(round(hz)) if abs(hz - round(hz)) <= 0.02 * hz else hz
 
 
 def rerun(

@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         TimingDecision,
         decide_timing,
         rerun,
+        sensor_rate,
         setup_from_sidecar,
         sidecar_timing,
     )
@@ -133,10 +134,23 @@ def run(args: argparse.Namespace) -> int:
     rate_given = any(
         s.replace(" ", "").startswith("controller.rate_hz=") for s in args.config_set or ()
     )
-    if timing.rate_hz is not None and sidecar is None and not rate_given:
+    at_rate = sidecar is None and not rate_given  # a capture: its own sensor rate
+
+    def captured_rate(setup: RerunSetup) -> RerunSetup:
+        """A real-time re-run of a capture at the rate its sensor ran at (if another)."""
+        seen = sensor_rate(contents.messages)
+        if not at_rate or seen is None or abs(seen / setup.params.rate_hz - 1.0) <= 0.05:
+            return setup
+        base = load_config(args.config) if args.config else Config()
+        rated = apply_overrides(base, **{"controller.rate_hz": seen})
+        return RerunSetup(rated.controller, rated.safety, False, "capture")
+
+    if timing.rate_hz is not None and at_rate:
         base = load_config(args.config) if args.config else Config()
         rated = apply_overrides(base, **{"controller.rate_hz": timing.rate_hz})
         recorded = RerunSetup(rated.controller, rated.safety, lockstep, "capture")
+    elif not lockstep:
+        recorded = captured_rate(recorded)  # (--timing realtime on a capture)
     recorded = dataclasses.replace(recorded, lockstep=lockstep)
 
     setup = recorded
@@ -152,12 +166,15 @@ def run(args: argparse.Namespace) -> int:
         if timing.source == "auto" and exact and result.bit_exact < 0.999:
             # the evidence was not clear enough: the other timing, if it matches better
             other = dataclasses.replace(setup, lockstep=not lockstep)
+            if lockstep:  # the other way is real time: at the capture's rate
+                other = captured_rate(other)
             second = rerun(contents.messages, other, dbc_path=args.dbc, sidecar=sidecar)
             if second.bit_exact > result.bit_exact:
+                rate = other.params.rate_hz
                 timing = TimingDecision(
                     "lockstep" if not lockstep else "realtime",
                     "auto",
-                    None,
+                    rate if rate != setup.params.rate_hz else None,
                     f"{timing.evidence}; but re-run as {timing.mode} only "
                     f"{100 * result.bit_exact:.2f} % of the commands matched, and "
                     f"{100 * second.bit_exact:.2f} % the other way",
