@@ -187,3 +187,49 @@ def test_no_fix_is_sent_at_the_origin_with_invalid_quality(
 def test_a_non_finite_heartbeat_alive_is_sent_as_zero(tx: Codec, rx: Codec, alive: float) -> None:
     e = tx.encode(HeartbeatFrame(2, 3, alive))  # type: ignore[arg-type]
     assert rx.decode(e.message) == HeartbeatFrame(2, 3, 0)
+
+
+def test_the_ids_are_the_dbcs() -> None:
+    """The ID plan (docs/drives.md, dbc/hilbridge.dbc) as the codec exposes it."""
+    c = Codec()
+    units = list(DriveUnit)
+    assert c.position_id == 0x110 and c.controller_status_id == 0x130
+    assert c.command_ids == dict(zip(units, (0x101, 0x102, 0x103, 0x104), strict=True))
+    assert c.drive_status_ids == dict(zip(units, (0x120, 0x121, 0x122, 0x123), strict=True))
+    assert c.heartbeat_ids == {1: 0x681, 2: 0x682}
+
+
+def test_a_first_command_without_an_angle_steers_straight_ahead(tx: Codec, rx: Codec) -> None:
+    """No angle encoded yet: the held angle is 0 (straight ahead), on every unit."""
+    for unit in DriveUnit:
+        d = rx.decode(tx.encode_wheel(unit, 1.0, math.nan)[0])
+        assert isinstance(d, WheelCommandFrame) and (d.angle, d.speed, d.brake) == (0.0, 0.0, True)
+
+
+def test_encode_names_what_is_not_a_frame(tx: Codec) -> None:
+    with pytest.raises(TypeError, match=r"^not a hilbridge frame: str$"):
+        tx.encode("Position")  # type: ignore[arg-type]
+
+
+def test_skipped_and_lost_frames_add_up(tx: Codec, rx: Codec) -> None:
+    """Two accepted frames after losses: skipped counts both, lost_frames sums the losses."""
+    frames = [tx.encode(PositionFrame(0.0, float(k))).message for k in range(8)]
+    for k in (0, 2, 6):  # 1 lost, then 3 lost
+        assert isinstance(rx.decode(frames[k]), PositionFrame)
+    assert (rx.skipped, rx.lost_frames) == (2, 4)
+
+
+def test_the_slow_packer_warning_says_why_and_points_outside_the_codec(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import hilbridge.codec.codec as codec_module
+
+    monkeypatch.setattr(Codec, "_check_compiled", lambda self: False)
+    with pytest.warns(RuntimeWarning) as record:
+        Codec()
+    (w,) = record.list
+    assert str(w.message) == (
+        "cantools is not using the compiled bitstruct.c: encode/decode are several "
+        "times slower (reinstall bitstruct with its C extension)"
+    )
+    assert w.filename != codec_module.__file__  # at the caller (stacklevel), not in the codec

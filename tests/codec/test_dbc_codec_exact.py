@@ -7,12 +7,13 @@ receive filters read :meth:`receive_ids`; ``report``'s signals.csv reads
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import can
 import pytest
 
-from hilbridge.codec import Codec, DbcCodec, MessageInfo, default_dbc_path
+from hilbridge.codec import Codec, DbcCodec, MessageInfo, Rejection, default_dbc_path
 from hilbridge.codec.odrive import OdriveCodec
 
 # a drive-style DBC written for node 0 (IDs (node_id << 5) | command), with an extended
@@ -129,3 +130,14 @@ def test_default_dbc_path_prefers_the_wheels_packaged_file(
     monkeypatch.delenv("HILBRIDGE_DBC", raising=False)
     monkeypatch.setattr(importlib.resources, "files", lambda package: tmp_path / package)
     assert default_dbc_path() == tmp_path / "hilbridge" / "data" / "hilbridge.dbc"
+
+
+def test_a_non_finite_value_becomes_the_range_limit_nearest_zero() -> None:
+    """(encode_values' docstring) when 0 is outside a signal's DBC range."""
+    text = DRIVE_DBC.replace("[-10|10]", "[0.5|10]")  # Input_Torque_FF: 0.5..10 Nm
+    tx, rx = DbcCodec("d.dbc", text=text), DbcCodec("d.dbc", text=text)
+    enc = tx.encode_values("Set_Input_Vel", {"Input_Vel": 1.0, "Input_Torque_FF": math.nan})
+    assert enc.saturated == ("Input_Torque_FF",)
+    decoded = rx.decode_values(enc.message)
+    assert not isinstance(decoded, Rejection)
+    assert decoded[1]["Input_Torque_FF"] == pytest.approx(0.5)
