@@ -20,6 +20,7 @@ import threading
 from typing import Any
 
 from hilbridge.commands import common
+from hilbridge.errors import CommandError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -46,7 +47,42 @@ def add_subparser(subparsers: Any) -> None:
         metavar="S",
         help="lockstep: longest wait for the commands answering a frame (default 1 s)",
     )
+    p.add_argument(
+        "--drive-fault",
+        action="append",
+        type=parse_drive_fault,
+        default=[],
+        metavar="KIND:UNIT:AXIS@T",
+        help="inject a fault into an emulated drive at simulated time T s (with --drives "
+        "cia402/odrive), e.g. emcy:FR:traction@5; KIND: emcy, fault_bit, power_cycle, silent, "
+        "slow_sdo, no_sdo (CiA 402), axis_error (ODrive); repeatable",
+    )
     p.set_defaults(func=run)
+
+
+def parse_drive_fault(text: str) -> tuple[str, str, str, float]:
+    """``"emcy:FR:traction@5"`` -> ``("emcy", "FR", "traction", 5.0)``."""
+    import math
+
+    from hilbridge.drives.config import UNITS
+
+    spec, _, at = text.partition("@")
+    parts = spec.split(":")
+    kinds = ("emcy", "fault_bit", "power_cycle", "silent", "slow_sdo", "no_sdo", "axis_error")
+    if len(parts) != 3 or parts[0] not in kinds or parts[1] not in UNITS:
+        raise argparse.ArgumentTypeError(
+            f"expected KIND:UNIT:AXIS@T with KIND one of {', '.join(kinds)} and UNIT one of "
+            f"{', '.join(UNITS)}, got {text!r}"
+        )
+    if parts[2] not in ("traction", "steering"):
+        raise argparse.ArgumentTypeError(f"AXIS must be traction or steering, got {parts[2]!r}")
+    try:
+        t = float(at)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"@T must be a time in s, got {at!r}") from None
+    if not (math.isfinite(t) and t >= 0):
+        raise argparse.ArgumentTypeError(f"@T must be a finite time >= 0 s, got {at!r}")
+    return parts[0], parts[1], parts[2], t
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     from hilbridge.transport import describe
 
     common.check_options(args)
+    if args.drive_fault and config.drives.protocol == "dbc":
+        raise CommandError("--drive-fault: needs emulated drives (--drives cia402 or odrive)")
     kwargs = common.bus_kwargs(args, config)
     mode = common.timing_mode(args, config, kwargs)
     lockstep = mode == "lockstep"
@@ -85,11 +123,22 @@ def run(args: argparse.Namespace) -> int:
             rate_hz=config.controller.rate_hz,
             quiet_gc=quiet,
         )
+        faults = sorted(args.drive_fault, key=lambda f: f[3])
+        injected: list[dict[str, Any]] = []
+
+        def on_period(robot: RobotNode) -> None:
+            while faults and robot.t >= faults[0][3] - 1e-9 and robot.twin is not None:
+                kind, unit, axis, _ = faults.pop(0)
+                robot.twin.inject(kind, unit, axis, robot.t)
+                injected.append({"kind": kind, "unit": unit, "axis": axis, "t": robot.t})
+
         quiet.start()  # start-up frozen; collections only at quiet points from here
         try:
-            summary = node.run(stop, duration=args.duration)
+            summary = node.run(stop, duration=args.duration, on_period=on_period)
         finally:
             quiet.stop()
+        if args.drive_fault:
+            summary["drive_faults_injected"] = injected
     status = io.status
     summary.update(
         {
