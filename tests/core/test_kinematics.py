@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from hilbridge.core.kinematics import (
+    SPEED_EPS,
     body_twist_from_wheels,
     eq3_reverse_differential,
     nearest_equivalent,
@@ -21,12 +22,25 @@ rates = st.floats(-6.0, 6.0, allow_nan=False)
 geoms = st.builds(Geometry, l1=st.floats(0.1, 3.0), l2=st.floats(0.1, 3.0))
 
 
+@example(v=1e-06, omega=1e-06, geometry=Geometry(l1=0.125, l2=0.25))  # found by hypothesis
 @given(v=speeds, omega=rates, geometry=geoms)
 def test_round_trip_twist_wheels_twist(v: float, omega: float, geometry: Geometry) -> None:
     w = wheel_setpoints(v, omega, geometry)
     v2, omega2 = body_twist_from_wheels([s for s, _ in w], [a for _, a in w], geometry)
-    assert math.isclose(v2, v, abs_tol=2e-6)
-    assert math.isclose(omega2, omega, abs_tol=2e-6)
+    # a wheel whose ground speed is below SPEED_EPS is commanded to 0 (its direction is
+    # undefined): its ground velocity is off by less than SPEED_EPS. The wheels sit
+    # symmetrically at radius r = hypot(l1, l2) / 2, so the least-squares inverse is off by
+    # at most SPEED_EPS in v (the mean of the x errors) and SPEED_EPS / r in omega.
+    stood = [
+        i
+        for i, (a, b) in enumerate(geometry.wheel_positions)
+        if math.hypot(v - omega * b, omega * a) < SPEED_EPS
+    ]
+    assert all(w[i][0] == 0.0 for i in stood)
+    r = 0.5 * math.hypot(geometry.l1, geometry.l2)
+    tol_v, tol_omega = (SPEED_EPS, SPEED_EPS / r) if stood else (0.0, 0.0)
+    assert math.isclose(v2, v, abs_tol=tol_v + 1e-9)
+    assert math.isclose(omega2, omega, abs_tol=tol_omega + 1e-9)
 
 
 @given(v=speeds, omega=rates, prev=st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4))
