@@ -234,6 +234,7 @@ def test_startup_homing() -> None:
     st, drive = Startup("FL steering", StartupParams(homing=True, homing_timeout=0.2)), FakeDrive()
     t = _run(st, drive, 0.0, 10)
     assert st.phase is Phase.HOMING
+    t += st.params.resend  # the unanswered 0x1F is repeated after resend
     assert st.step(t).controlword == 0x1F  # bit 4: homing operation start
     st.on_statusword(t, drive.dev.statusword | 0x1400)  # attained + target reached
     assert st.step(t + 0.01).controlword == 0x0F and st.phase is Phase.READY
@@ -247,3 +248,52 @@ def test_startup_params_validated() -> None:
         StartupParams(retries=-1)
     with pytest.raises(ParameterError, match="drives.startup.step_timeout"):
         StartupParams(step_timeout=0)
+
+
+def test_startup_sends_a_controlword_only_when_it_is_news() -> None:
+    # a drive stuck in SWITCHED ON that answers every controlword with the same statusword:
+    # 0x0F goes out once, then once per resend, however often the client steps
+    st = Startup("x", StartupParams(step_timeout=10.0, resend=0.05))
+    st.on_bootup(0.0)
+    t, cws = 0.0, []
+    while t < 1.0:
+        out = st.step(t)
+        if out.start_job:
+            st.on_job_done(t, True)
+        if st.phase in (Phase.START, Phase.ENABLE):
+            st.on_statusword(t, 0x0233)  # SWITCHED ON, each step (a TPDO per RPDO)
+        if out.controlword is not None:
+            cws.append((round(t, 4), out.controlword))
+        t += 0.001
+    assert {c for _, c in cws} == {0x0F}
+    assert 19 <= len(cws) <= 21  # 1 s / 0.05 s, not 1000
+    gaps = [b[0] - a[0] for a, b in zip(cws, cws[1:], strict=False)]
+    assert min(gaps) >= 0.05 - 1e-9
+    # a changed statusword is answered at once
+    st2, drive = Startup("y"), FakeDrive()
+    _run(st2, drive, 0.0, 10, dt=0.001)  # boot, job, start, 0x06, 0x07, 0x0F: no resend wait
+    assert st2.phase is Phase.READY
+
+
+def test_startup_fault_reset_with_the_clock_held() -> None:
+    # lockstep before the first position frame: the drives' clock stands still; the edge
+    # 0x00 -> 0x80 must not wait for a resend that never comes
+    st, drive = Startup("x"), FakeDrive()
+    drive.dev.power_on()
+    drive.dev.fault(0x5530)
+    drive.dev.stopped()
+    st.on_bootup(0.0)
+    cws = []
+    for _ in range(15):
+        out = st.step(0.0)
+        if out.start_job:
+            st.on_job_done(0.0, True)
+        if out.nmt == 0x01:
+            drive.started = True
+        if out.controlword is not None and st.phase is not Phase.READY:  # as the adapter
+            cws.append(out.controlword)
+            drive.dev.controlword(out.controlword)
+        if drive.started:
+            st.on_statusword(0.0, drive.dev.statusword)
+    assert st.phase is Phase.READY
+    assert cws == [0x00, 0x80, 0x06, 0x07, 0x0F]

@@ -139,7 +139,6 @@ class _Axis:
     statusword: int = 0
     actual: float = math.nan  # raw
     last_target: float = math.nan
-    last_sent: tuple[int, float] | None = None
     job: Future[None] | None = None
     events: list[tuple[str, Any]] = field(default_factory=list)
 
@@ -284,14 +283,8 @@ class Cia402Drives(Drives):
         ):
             self._axis_fault(ax, "heartbeat", f"none for {(now - ax.last_hb) * 1e3:.0f} ms")
             return
-        # once per controlword and tick time: a lockstep start-up (time held) must not
-        # answer every statusword with another round of frames
-        if (
-            out.controlword is not None
-            and st.phase is not Phase.READY
-            and ax.last_sent != (out.controlword, now)
-        ):
-            ax.last_sent = (out.controlword, now)
+        # the start-up sends a controlword only when it is news to the drive (Startup._emit)
+        if out.controlword is not None and st.phase is not Phase.READY:
             self._send_rpdo(ax, out.controlword, self._hold_target(ax))
 
     def _hold_target(self, ax: _Axis) -> int:
@@ -383,6 +376,10 @@ class Cia402Drives(Drives):
             pdo.cob_id = base + n
             pdo.trans_type = 1 if cyclic else 0xFF
             pdo.enabled = True
+        # event-driven TPDO (type 0xFF): also sent by the drive's event timer 0x1800:05, so
+        # feedback keeps coming while no set-point is answered (start-up, SAFE_STOP, a dead
+        # controller)
+        ax.node.tpdo[1].event_timer = 0 if cyclic else self.config.drive_heartbeat_ms
 
     # -- set-points --------------------------------------------------------------------
     def command(self, now: float, wheels: Sequence[tuple[float, float]]) -> None:
@@ -531,7 +528,7 @@ class _TwinAxis:
     last_bit4: bool = False
     pdo_ready: bool = False
     homed: bool = False
-    tpdo_sent: bool = False
+    last_tpdo: float = -math.inf
 
 
 class Cia402Twin(DriveTwin):
@@ -688,6 +685,7 @@ class Cia402Twin(DriveTwin):
             self._last_tick = -math.inf
             for ax in self.axes:
                 ax.next_hb = min(ax.next_hb, now)
+                ax.last_tpdo = -math.inf
         for ax in self.axes:
             if ax.nmt == "initialising":
                 self._boot(ax, now, reset_app=True)  # power-on: boot-up by itself
@@ -708,10 +706,11 @@ class Cia402Twin(DriveTwin):
             if ax.kind == "steering" and ax.homed:
                 extra |= SW_BIT12 | SW_TARGET_REACHED
             ax.dev.extra_bits = extra
-            if ax.nmt == "operational" and ax.pdo_ready and now > self._last_tick:
-                if not ax.tpdo_sent:
-                    self._send_tpdo(ax)  # the event timer: no RPDO answered this period
-                ax.tpdo_sent = False
+            if ax.nmt == "operational" and ax.pdo_ready:
+                # the event timer 0x1800:05 (ms, 0: off), restarted by every TPDO
+                ev = (ax.node.tpdo[1].event_timer or 0) / 1000.0
+                if ev > 0 and not ax.last_tpdo <= now < ax.last_tpdo + ev:
+                    self._send_tpdo(ax)
             if not ax.silent and ax.nmt != "initialising" and now >= ax.next_hb:
                 period = self._u(ax, 0x1017, 0) / 1000.0
                 if period > 0:
@@ -762,7 +761,7 @@ class Cia402Twin(DriveTwin):
         except KeyError:
             return
         tpdo.transmit()
-        ax.tpdo_sent = True
+        ax.last_tpdo = self._now
 
     def inject(self, fault: str, unit: str, axis: str = "traction", now: float = 0.0) -> None:
         ax = self.axes[2 * UNITS.index(unit) + (axis == "steering")]

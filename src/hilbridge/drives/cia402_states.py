@@ -42,6 +42,13 @@ HOMING      mode 6 set by the job; controlword 0x1F            bits 12+10 -> REA
 READY       controlword 0x0F (and the set-points)              -
 FAILED      nothing (the error says node, step and cause)      :meth:`Startup.restart`
 ==========  =================================================  ===========================
+
+In ENABLE and HOMING a controlword goes out when it differs from the last one sent, when
+the statusword changed since then, or ``resend`` after the last one: at most one
+controlword per answer of the drive, never one per call. (A drive answers each RPDO with a
+TPDO and every TPDO makes the client step again; repeating the same controlword at every
+step would be a ping-pong as fast as the bus goes, which on a slow machine delays every
+other frame, SDO replies and heartbeats included.)
 """
 
 from __future__ import annotations
@@ -287,6 +294,9 @@ class StartupParams:
         Attempts of each phase beyond the first before FAILED.
     homing : bool
         Run homing (method set by the job) before READY.
+    resend : float
+        Repeat an unanswered start-up controlword (same controlword, same statusword)
+        after this long.
     """
 
     boot_timeout: float = 2.0
@@ -295,11 +305,18 @@ class StartupParams:
     homing_timeout: float = 10.0
     retries: int = 2
     homing: bool = False
+    resend: float = 0.05
 
     def __post_init__(self) -> None:
         from hilbridge.core.validators import ParameterError, check_positive
 
-        for name in ("boot_timeout", "configure_timeout", "step_timeout", "homing_timeout"):
+        for name in (
+            "boot_timeout",
+            "configure_timeout",
+            "step_timeout",
+            "homing_timeout",
+            "resend",
+        ):
             check_positive(f"drives.startup.{name}", getattr(self, name))
         if (
             not isinstance(self.retries, int)
@@ -366,7 +383,7 @@ class Startup:
         self._job: bool | None = None  # None: running; True ok; False failed
         self._job_error = ""
         self._last_state: State402 | None = None
-        self._reset_stage = 0
+        self._emitted: tuple[int, int | None, float] | None = None  # (cw, statusword, t)
         self._homing_started = False
 
     # -- events --------------------------------------------------------------------------
@@ -394,6 +411,22 @@ class Startup:
         self.attempt = 0
         self._entered = now
         self._sent = False
+
+    def _emit(self, now: float, cw: int, urgent: bool) -> StartupOutput:
+        """``cw`` if it is news to the drive (see the module docstring), else nothing."""
+        last = self._emitted
+        if (
+            last is None
+            or urgent
+            or self.statusword != last[1]
+            or not last[2] <= now < last[2] + self.params.resend
+        ):
+            self._emitted = (cw, self.statusword, now)
+            return StartupOutput(controlword=cw)
+        return StartupOutput()
+
+    def _last_cw(self) -> int | None:
+        return None if self._emitted is None else self._emitted[0]
 
     def _timed_out(self, now: float, limit: float) -> bool:
         return self._entered is not None and now - self._entered > limit
@@ -474,19 +507,22 @@ class Startup:
         if state is not self._last_state:
             self._last_state = state  # progress: each state gets its own step_timeout
             self._entered = now
+        last = self._last_cw()
         if state is State402.FAULT:
-            # fault reset: bit 7 low, then high (a rising edge), alternating per tick
-            cw = CW.FAULT_RESET if self._reset_stage else CW.DISABLE_VOLTAGE
-            self._reset_stage = 1 - self._reset_stage
+            # fault reset: bit 7 low, then high (a rising edge) at once; the next low
+            # waits for the drive (or resend)
+            rising = last == CW.DISABLE_VOLTAGE
+            cw = CW.FAULT_RESET if rising else CW.DISABLE_VOLTAGE
+            urgent = rising or last != CW.FAULT_RESET
         else:
-            self._reset_stage = 0
             cw = _TOWARDS_OE.get(state, CW.DISABLE_VOLTAGE) if state else CW.DISABLE_VOLTAGE
+            urgent = cw != last
         if self._timed_out(now, p.step_timeout):
             name = state.value if state else f"statusword 0x{self.statusword or 0:04X}"
             self._retry_or_fail(now, f"stuck in {name} (controlword 0x{cw:04X})")
             if self.phase is Phase.FAILED:
                 return StartupOutput()
-        return StartupOutput(controlword=cw)
+        return self._emit(now, cw, urgent)
 
     def _homing(self, now: float) -> StartupOutput:
         p = self.params
@@ -508,5 +544,6 @@ class Startup:
             return StartupOutput()
         if not self._homing_started:
             self._homing_started = True
-            return StartupOutput(controlword=CW.ENABLE_OPERATION)  # bit 4 low first
-        return StartupOutput(controlword=CW.ENABLE_OPERATION | CW.NEW_SET_POINT)
+            return self._emit(now, CW.ENABLE_OPERATION, urgent=True)  # bit 4 low first
+        cw = CW.ENABLE_OPERATION | CW.NEW_SET_POINT
+        return self._emit(now, cw, urgent=cw != self._last_cw())
