@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 import threading
 from collections.abc import Callable
 
@@ -153,3 +154,54 @@ def test_dead_controller_stops_every_wheel(make_bus: Callable[[], can.BusABC]) -
     assert 0.2 <= took <= 0.1 + 0.05 + 0.2 + 0.02, took
     assert loop.twin.consumer_trips == 8
     assert all(ax.dev.state.value == "QUICK STOP ACTIVE" for ax in loop.twin.axes)
+
+
+def test_cyclic_modes_follow_on_sync(make_bus: Callable[[], can.BusABC]) -> None:
+    """csv 9 / csp 8 with synchronous PDOs: set-points take effect at the controller's SYNC."""
+    cfg = DrivesConfig(protocol="cia402", cyclic=True)
+    loop = Loop(make_bus, cfg)
+    tap = loop.bus_r  # the twin's bus also sees the controller's frames
+    took = loop.until(lambda: loop.drives.ready, 2.0)
+    assert took < 0.5, (took, [a.startup.error for a in loop.drives.axes], loop.faults)
+    for ax in loop.twin.axes:
+        mode = int.from_bytes(ax.node.get_data(0x6060, 0), "little", signed=True)
+        assert mode == (9 if ax.kind == "traction" else 8)
+        assert ax.node.rpdo[1].trans_type == 1 and ax.node.tpdo[1].trans_type == 1
+    loop.run(150, WHEELS)
+    assert [m.speed for m in loop.models] == pytest.approx([1.0] * 4, abs=0.02)
+    assert [m.angle for m in loop.models] == pytest.approx([0.3, 0.3, -0.3, -0.3], abs=0.002)
+    assert loop.faults == [] and loop.unhandled == 0
+    # by hand: an RPDO alone changes nothing and is not answered; the SYNC applies it
+    while tap.recv(0) is not None:
+        pass
+    fl = loop.twin.axes[0]
+    before = fl.target
+    rpdo = can.Message(arbitration_id=0x201, data=struct.pack("<Hi", 0x0F, 123), is_extended_id=False)
+    loop.bus_c.send(rpdo)
+    loop._drain(loop.bus_r, loop.twin.handle)
+    assert fl.target == before
+    sent: list[can.Message] = []
+    loop.twin.network._send_frame = sent.append  # the twin's endpoint
+    loop.bus_c.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+    loop._drain(loop.bus_r, loop.twin.handle)
+    assert fl.target == 123
+    assert sorted(m.arbitration_id for m in sent) == [0x181 + i for i in range(8)]  # one TPDO each
+
+
+def test_cyclic_controller_sends_sync_after_each_tick(make_bus: Callable[[], can.BusABC]) -> None:
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402", cyclic=True))
+    loop.until(lambda: loop.drives.ready, 2.0)
+    frames: list[can.Message] = []
+    loop.drives.network._send_frame = frames.append  # the adapter's endpoint
+    loop.drives.command(loop.t, WHEELS)
+    ids = [m.arbitration_id for m in frames]
+    assert ids == [0x201 + i for i in range(8)] + [0x080]  # csp: no bit-4 pulse, then SYNC
+    assert frames[-1].dlc == 0
+    # the profile modes send no SYNC at all
+    loop2 = Loop(make_bus, DrivesConfig(protocol="cia402"))
+    loop2.until(lambda: loop2.drives.ready, 2.0)
+    frames2: list[can.Message] = []
+    loop2.drives.network._send_frame = frames2.append
+    loop2.drives.command(loop2.t, WHEELS)
+    loop2.drives.tick(loop2.t + 1.0)
+    assert 0x080 not in [m.arbitration_id for m in frames2]

@@ -20,6 +20,13 @@ transfer has ``sdo_timeout`` and ``sdo_retries``, and a failure is one error nam
 node, the object and the abort code. Then NMT start and the controlword sequence 0x06,
 0x07, 0x0F (fault reset first: a rising edge of bit 7), the statusword checked at each step.
 
+Cyclic synchronous modes (``drives.cyclic``: csv 9 for traction, csp 8 for steering): the
+PDOs are synchronous (transmission type 1): the controller sends SYNC (0x080, no data) after
+each tick's RPDOs, and every ``master_heartbeat_ms`` while it commands nothing; a drive
+applies the last RPDO at each SYNC and answers with its TPDO (CiA 301). Profile modes (pv 3,
+pp 1) use event-driven PDOs (type 0xFF) with the TPDO event timer 0x1800:05 =
+``drive_heartbeat_ms``.
+
 Object facts: CiA 301 (0x1016 sub-index layout: node ID in bits 16-23, time in ms in bits
 0-15; 0x1017 UNSIGNED16 ms), CiA 402 (0x6007 abort connection option 3 = quick stop;
 0x605A 6 = quick-stop ramp and stay in QUICK STOP ACTIVE; 0x6060 modes 1 pp, 3 pv, 6 homing,
@@ -49,6 +56,7 @@ from hilbridge.core.drive import DriveUnitModel
 from hilbridge.drives.base import AxisFeedback, Drives, DriveTwin, Send, Traffic, _axis_name
 from hilbridge.drives.cia402_states import (
     CW,
+    NMT_START,
     SW_BIT12,
     SW_TARGET_REACHED,
     DeviceStateMachine,
@@ -180,6 +188,8 @@ class Cia402Drives(Drives):
         )
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cia402-sdo")
         self._last_hb_sent = -math.inf
+        self._last_sync = -math.inf
+        self._sync_due = False  # cyclic: RPDOs sent that wait for a SYNC
         self._now = 0.0
 
     # -- callbacks (run inside notify, on the loop's thread) ---------------------------
@@ -254,6 +264,14 @@ class Cia402Drives(Drives):
             self.network.send_message(0x700 + cfg.master_node_id, bytes([NMT_STATE["operational"]]))
         for ax in self.axes:
             self._tick_axis(ax, now)
+        if cfg.cyclic and (self._sync_due or not self._last_sync <= now < self._last_sync + period):
+            self._sync(now)  # start-up steps; feedback while nothing is commanded
+
+    def _sync(self, now: float) -> None:
+        """SYNC (0x080, no data): synchronous RPDOs take effect, synchronous TPDOs answer."""
+        self._sync_due = False
+        self._last_sync = now
+        self.network.send_message(0x080, b"")
 
     def _tick_axis(self, ax: _Axis, now: float) -> None:
         st = ax.startup
@@ -269,6 +287,9 @@ class Cia402Drives(Drives):
         out = st.step(now)
         if out.nmt is not None:
             ax.node.nmt.send_command(out.nmt)
+            # cyclic: the first statusword comes with the first SYNC after NMT start (with
+            # the clock held in lockstep, the periodic SYNC would never come)
+            self._sync_due = self._sync_due or (self.config.cyclic and out.nmt == NMT_START)
         if out.start_job:
             ax.job = self._pool.submit(self._configure, ax)
         if st.phase is Phase.FAILED and was is not Phase.FAILED:
@@ -298,6 +319,7 @@ class Cia402Drives(Drives):
         var = "Target velocity" if ax.kind == "traction" else "Target position"
         rpdo[var].raw = int(target)
         rpdo.transmit()
+        self._sync_due = self._sync_due or self.config.cyclic
 
     def _mode(self, ax: _Axis) -> int:
         if ax.kind == "traction":
@@ -407,6 +429,8 @@ class Cia402Drives(Drives):
                         self._send_rpdo(ax, base, target)
                         ax.last_target = target
                     self._send_rpdo(ax, base | CW.NEW_SET_POINT, target)
+        if self._sync_due:
+            self._sync(now)  # cyclic: the tick's set-points take effect together
 
     def quick_stop(self, now: float) -> None:
         self._now = now
@@ -414,6 +438,8 @@ class Cia402Drives(Drives):
             ax.stopped = True
             if ax.running and not ax.failed:
                 self._send_rpdo(ax, CW.QUICK_STOP, self._hold_target(ax))
+        if self._sync_due:
+            self._sync(now)
 
     @property
     def ready(self) -> bool:
@@ -503,6 +529,11 @@ def _upload(node: Any, index: int, sub: int) -> int:
     return int(obj.raw)
 
 
+def _synchronous(pdo: Any) -> bool:
+    """CiA 301 transmission types 0..240: the PDO waits for SYNC (0xFE/0xFF: event-driven)."""
+    return pdo.trans_type is not None and int(pdo.trans_type) <= 240
+
+
 def replace_homing(config: DrivesConfig, homing: bool) -> Any:
     from dataclasses import replace
 
@@ -529,6 +560,8 @@ class _TwinAxis:
     pdo_ready: bool = False
     homed: bool = False
     last_tpdo: float = -math.inf
+    rpdo_sync: bytearray | None = None  # a synchronous RPDO waiting for the next SYNC
+    syncs: int = 0
 
 
 class Cia402Twin(DriveTwin):
@@ -616,6 +649,8 @@ class Cia402Twin(DriveTwin):
         data = bytes(msg.data)
         if cid == 0x700 + self.config.master_node_id:
             self.master_hb = now
+        elif cid == 0x080:
+            self._on_sync(now)
         elif cid == 0x000 and len(data) == 2:
             cmd, target = data
             for ax in self.axes:
@@ -631,10 +666,30 @@ class Cia402Twin(DriveTwin):
         elif 0x200 < cid <= 0x27F:
             pdo_ax = self._by_node.get(cid - 0x200)
             if pdo_ax is not None and pdo_ax.nmt == "operational" and pdo_ax.pdo_ready:
-                self.network.notify(cid, bytearray(data), now)
-                self._on_rpdo(pdo_ax)
-                self._send_tpdo(pdo_ax)  # event-driven answer (transmission type 0xFF)
+                if _synchronous(pdo_ax.node.rpdo[1]):
+                    pdo_ax.rpdo_sync = bytearray(data)  # takes effect at the next SYNC
+                else:
+                    self.network.notify(cid, bytearray(data), now)
+                    self._on_rpdo(pdo_ax)
+                if not _synchronous(pdo_ax.node.tpdo[1]):
+                    self._send_tpdo(pdo_ax)  # event-driven answer (transmission type 0xFF)
         return True
+
+    def _on_sync(self, now: float) -> None:
+        """CiA 301 SYNC: buffered synchronous RPDOs take effect, then synchronous TPDOs
+        (transmission type n: every n-th SYNC) report."""
+        for ax in self.axes:
+            if ax.nmt != "operational" or not ax.pdo_ready:
+                continue
+            if ax.rpdo_sync is not None:
+                data, ax.rpdo_sync = ax.rpdo_sync, None
+                self.network.notify(0x200 + ax.cfg.node_id, data, now)
+                self._on_rpdo(ax)
+            tpdo = ax.node.tpdo[1]
+            if _synchronous(tpdo):
+                ax.syncs += 1
+                if ax.syncs % max(1, int(tpdo.trans_type)) == 0:
+                    self._send_tpdo(ax)
 
     def _nmt(self, ax: _TwinAxis, cmd: int, now: float) -> None:
         if cmd in (0x81, 0x82):
@@ -644,7 +699,9 @@ class Cia402Twin(DriveTwin):
             ax.node.rpdo.read(from_od=False)  # the mapping the controller wrote (SDO server)
             ax.node.tpdo.read(from_od=False)
             ax.pdo_ready = True
-            self._send_tpdo(ax)  # event-driven TPDO on entering OPERATIONAL
+            ax.rpdo_sync, ax.syncs = None, 0
+            if not _synchronous(ax.node.tpdo[1]):
+                self._send_tpdo(ax)  # event-driven TPDO on entering OPERATIONAL
         elif cmd == 0x80 and ax.nmt != "initialising":
             ax.nmt = "pre-operational"
         elif cmd == 0x02 and ax.nmt != "initialising":
@@ -662,7 +719,6 @@ class Cia402Twin(DriveTwin):
         ax.node.set_data(0x6040, 0, struct.pack("<H", cw))
         ax.dev.controlword(cw)
         mode = self._u(ax, 0x6060, 0, signed=True) if 0x6060 in ax.node.data_store else 0
-        self._setpoint_arrived(UNITS.index(ax.unit), ax.kind)
         if ax.kind == "traction" or mode == MODE_CSP:
             ax.target = target
         elif mode == MODE_PP:
@@ -670,8 +726,11 @@ class Cia402Twin(DriveTwin):
             if bit4 and not ax.last_bit4:  # new set-point on the rising edge
                 ax.target = target
             ax.last_bit4 = bit4
+            if not bit4:
+                return  # the low half of the pulse: this tick's set-point is still to come
         elif mode == MODE_HOMING and cw & CW.NEW_SET_POINT and ax.dev.enabled:
             ax.homed = True  # method 35: the current position is home
+        self._setpoint_arrived(UNITS.index(ax.unit), ax.kind)
 
     def _process_sdo(self, now: float) -> None:
         for ax in self.axes:
