@@ -163,6 +163,11 @@ class Drives(ABC):
         if len(self.fault_log) < 1000:
             self.fault_log.append(f)
 
+    @property
+    def faults_pending(self) -> bool:
+        """Faults wait for :meth:`poll_faults` (the node acts on them at once)."""
+        return bool(self._faults)
+
     def poll_faults(self) -> list[DriveFault]:
         """Faults since the last call, oldest first."""
         out, self._faults = self._faults, []

@@ -233,6 +233,7 @@ class ControllerNode:
         )
         self.rx_filters = rx_filters
         self.drives: Drives | None = None
+        self._drives_serviced = -math.inf  # wall time of the last _service_drives (real time)
         self._drive_ids: frozenset[int] = frozenset()
         if drives is not None and drives.protocol != "dbc":
             self.drives = drives_class(drives.protocol)(drives, self.endpoint.send_message)
@@ -612,8 +613,13 @@ class ControllerNode:
         due = self._timeout()
         wait = due if timeout is None else min(timeout, due)
         if self.drives is not None:
-            self._service_drives()
-            wait = min(wait, _DRIVE_TICK)  # heartbeats and start-up steps are due
+            # real time: at most every _DRIVE_TICK (a drive frame with a fault at once, in
+            # handle); lockstep: every time, so the drives' steps depend on frames only
+            now, last = self.clock(), self._drives_serviced
+            if self.lockstep or not last <= now < last + _DRIVE_TICK:
+                self._drives_serviced = now
+                self._service_drives()
+            wait = min(wait, max(0.0, self._drives_serviced + _DRIVE_TICK - now))
         msg = self.endpoint.recv_message(wait)
         if self.endpoint.down:
             # the bus failed (the monitor is in SAFE_STOP): do not spin on it; reopening is
@@ -669,7 +675,8 @@ class ControllerNode:
             # a drive's frame: to its backend, never to the codec
             self.drive_frames += 1
             self.drives.handle(msg, self._drives_now())
-            self._service_drives()
+            if self.lockstep or self.drives.faults_pending:
+                self._service_drives()
             return
         now = self._last_rx_wall = self.clock()
         event: float | None = None

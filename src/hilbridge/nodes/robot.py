@@ -59,6 +59,8 @@ __all__ = ["RobotNode", "RobotSample"]
 log = logging.getLogger(__name__)
 
 _UNITS = tuple(DriveUnit)
+#: Real time, while the robot waits for the controller: how often the drive twin ticks (s).
+_TWIN_TICK = 0.005
 
 
 @dataclass(frozen=True)
@@ -415,11 +417,14 @@ class RobotNode:
     def _wait_controller(self, stop: threading.Event) -> None:
         wait0 = time.monotonic()
         deadline = wait0 + self.wait_for_controller
+        next_tick = -math.inf
         while not self.controller_seen and not stop.is_set():
-            if self.twin is not None:
+            if self.twin is not None and time.monotonic() >= next_tick:
                 # the drives boot, are configured and enabled while the robot waits; in
                 # real time their clock runs meanwhile (heartbeats go on), in lockstep it
-                # stands still like the controller's
+                # stands still like the controller's. Every _TWIN_TICK, not per frame: a
+                # slow machine must keep up with the frames.
+                next_tick = time.monotonic() + _TWIN_TICK
                 self._twin_wait = 0.0 if self.lockstep else time.monotonic() - wait0
                 self.twin.tick(self.t + self._twin_wait)
                 self._pending.clear()
@@ -431,7 +436,8 @@ class RobotNode:
                     self.wait_for_controller,
                 )
                 return
-            item = self._recv(min(remaining, 0.1 if self.twin is None else 0.005))
+            wait = 0.1 if self.twin is None else max(0.0, next_tick - time.monotonic())
+            item = self._recv(min(remaining, wait))
             if not isinstance(item, WheelCommandFrame):  # stale commands are not answers
                 self._handle(item)
 
