@@ -26,3 +26,52 @@ def test_robot_on_the_in_process_bus_warns(capsys: pytest.CaptureFixture[str]) -
     assert main(argv) == 0
     err = capsys.readouterr().err
     assert "hilbridge robot: warning: the virtual bus is in-process only" in err
+
+
+def test_drive_fault_option_parses_and_refuses_bad_specs(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from hilbridge.commands.robot import parse_drive_fault
+
+    assert parse_drive_fault("emcy:FR:traction@5") == ("emcy", "FR", "traction", 5.0)
+    assert parse_drive_fault("power_cycle:RL:steering@0.5") == (
+        "power_cycle",
+        "RL",
+        "steering",
+        0.5,
+    )
+    for bad, says in (
+        ("emcy:XX:traction@1", "UNIT one of FL, FR, RL, RR"),
+        ("boom:FR:traction@1", "KIND one of emcy"),
+        ("emcy:FR:wheel@1", "AXIS must be traction or steering"),
+        ("emcy:FR:traction@soon", "@T must be a time in s"),
+        ("emcy:FR:traction@nan", "@T must be a finite time >= 0 s"),
+        ("emcy:FR:traction@-1", "@T must be a finite time >= 0 s"),
+    ):
+        with pytest.raises(SystemExit) as info:
+            main(["robot", "--drive-fault", bad])
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert "hilbridge robot: error: --drive-fault:" in err and says in err, (bad, err)
+
+
+def test_drive_fault_needs_an_emulated_drive(
+    channel: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["robot", "--drive-fault", "emcy:FR:traction@1", "-i", "virtual", "-c", channel]
+    assert main(argv) == 2
+    assert "--drive-fault: needs emulated drives" in capsys.readouterr().err
+
+
+def test_drive_fault_is_injected_at_its_time(
+    channel: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # no controller: the emulated drives boot and wait; the fault is injected all the same
+    argv = ["robot", "--lockstep", "--drives", "odrive", "--duration", "0.2", "--json"]
+    argv += ["--wait-controller", "0", "--lockstep-timeout", "0.01"]
+    argv += ["--drive-fault", "axis_error:RR:steering@0.1", "-i", "virtual", "-c", channel]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    (f,) = out["drive_faults_injected"]
+    assert (f["kind"], f["unit"], f["axis"]) == ("axis_error", "RR", "steering")
+    assert 0.1 - 1e-9 <= f["t"] < 0.1 + 0.03

@@ -176,7 +176,9 @@ def test_cyclic_modes_follow_on_sync(make_bus: Callable[[], can.BusABC]) -> None
         pass
     fl = loop.twin.axes[0]
     before = fl.target
-    rpdo = can.Message(arbitration_id=0x201, data=struct.pack("<Hi", 0x0F, 123), is_extended_id=False)
+    rpdo = can.Message(
+        arbitration_id=0x201, data=struct.pack("<Hi", 0x0F, 123), is_extended_id=False
+    )
     loop.bus_c.send(rpdo)
     loop._drain(loop.bus_r, loop.twin.handle)
     assert fl.target == before
@@ -205,3 +207,26 @@ def test_cyclic_controller_sends_sync_after_each_tick(make_bus: Callable[[], can
     loop2.drives.command(loop2.t, WHEELS)
     loop2.drives.tick(loop2.t + 1.0)
     assert 0x080 not in [m.arbitration_id for m in frames2]
+
+
+def test_pp_wheel_command_is_complete_with_the_new_angle(
+    make_bus: Callable[[], can.BusABC],
+) -> None:
+    """As the robot does: after each frame, the wheels whose command is complete are taken;
+    in profile position that is after bit 4 high, with the tick's new angle (not after the
+    low half of the pulse, with the previous one)."""
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402"))
+    loop.until(lambda: loop.drives.ready, 2.0)
+    loop.run(5, WHEELS)
+    loop.twin.take_setpoints()
+    new = ((1.0, 0.2), (1.0, 0.2), (1.0, -0.2), (1.0, -0.2))
+    loop.drives.command(loop.t, new)
+    taken = {}
+    while (msg := loop.bus_r.recv(0)) is not None:
+        loop.twin.handle(msg, loop.t)
+        for unit in loop.twin.take_setpoints():
+            taken[unit] = loop.twin.setpoint(unit)
+    assert sorted(taken) == [0, 1, 2, 3]
+    for unit, (speed, angle, enabled) in taken.items():
+        assert enabled and speed == pytest.approx(1.0, abs=2e-3)
+        assert angle == pytest.approx(new[unit][1], abs=1e-4), unit
