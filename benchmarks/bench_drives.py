@@ -22,8 +22,9 @@ from hilbridge.core.params import NoiseParams
 from hilbridge.core.safety import SafetyParams
 from hilbridge.core.trajectory import make_trajectory
 from hilbridge.drives.config import DrivesConfig
-from hilbridge.nodes.controller import ControllerNode, _Notifier
+from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
+from hilbridge.sdnotify import SystemdNotifier
 from hilbridge.transport import open_bus
 
 
@@ -37,10 +38,10 @@ def run(protocol: str, seconds: float, noise: NoiseParams, kill_at: float | None
     try:
         controller = ControllerNode(
             c_bus,
-            safety=SafetyParams(sensor_period=0.01),
+            safety=SafetyParams(),
             lockstep=True,
             lockstep_timeout=60.0,
-            notifier=_Notifier(),
+            notifier=SystemdNotifier(None),
             brake_on_exit=False,
             drives=drives,
         )

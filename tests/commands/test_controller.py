@@ -123,3 +123,33 @@ def test_no_timing_does_nothing() -> None:
 def test_apply_timing_huge_cpu_number_fails_soft() -> None:
     with pytest.warns(RuntimeWarning, match="timing.cpu_affinity: not applied"):
         assert apply_timing(TimingParams(cpu_affinity=(2**70,)), pid=0) == []
+
+
+def test_sigusr1_asks_a_running_controller_for_a_drive_recovery(
+    channel: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 12: recovery after a drive fault is explicit; for a running process, SIGUSR1.
+    (No drives on the bus: nothing to recover, so the request is refused and counted.)"""
+    import threading
+
+    def noop(signum: int, frame: object) -> None:  # the default action would kill pytest
+        pass
+
+    def ask() -> None:  # once the command has installed its handler (after its start-up)
+        deadline = time.monotonic() + 20
+        while signal.getsignal(signal.SIGUSR1) is noop and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGUSR1)
+
+    before = signal.signal(signal.SIGUSR1, noop)
+    try:
+        asker = threading.Thread(target=ask)
+        asker.start()
+        argv = ["controller", "--realtime", "--drives", "odrive", "--duration", "1.0", "--json"]
+        assert main([*argv, "-i", "virtual", "-c", channel]) == 0
+        asker.join()
+        assert signal.getsignal(signal.SIGUSR1) is noop  # the command restored it
+    finally:
+        signal.signal(signal.SIGUSR1, before)
+    out = json.loads(capsys.readouterr().out)
+    assert out["drives"]["recoveries_refused"] == 1 and out["drives"]["recoveries"] == 0

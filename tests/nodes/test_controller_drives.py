@@ -160,6 +160,28 @@ def test_recovery_is_explicit_and_rate_limited(make_bus: Callable[[], can.BusABC
     assert c.safety.recoveries == 1 and c.safety.recoveries_refused == 1
 
 
+def test_recovery_requested_from_outside_the_loop(make_bus: Callable[[], can.BusABC]) -> None:
+    """request_drive_recovery (what SIGUSR1 calls) is served by the controller's own loop."""
+    pair = Pair(make_bus, DrivesConfig(protocol="odrive"), drive_recovery_interval=1.0)
+    c = pair.controller
+
+    def on_period(robot: RobotNode) -> None:
+        if robot.k == 200:
+            robot.twin.inject("axis_error", "FL", "traction", robot.t)  # type: ignore[union-attr]
+        if robot.k == 250:  # too early: refused
+            c.request_drive_recovery()
+        if robot.k == 350:
+            c.request_drive_recovery()
+
+    pair.run(5.0, on_period)
+    assert c.safety.recoveries == 1 and c.safety.recoveries_refused == 1
+    assert [t.to_state.name for t in c.safety.transitions][:3] == [
+        "TRACKING",
+        "SAFE_STOP",
+        "TRACKING",
+    ]
+
+
 @pytest.mark.parametrize("protocol", ["cia402", "odrive"])
 def test_dead_controller_every_drive_at_zero_within_consumer_time_plus_ramp(
     make_bus: Callable[[], can.BusABC], protocol: str

@@ -82,11 +82,14 @@ def run(args: argparse.Namespace) -> int:
             quiet_gc=quiet,
         )
         startup = time.perf_counter() - t_start
+        restore = _recovery_on_sigusr1(node) if config.drives.protocol != "dbc" else None
         quiet.start()  # start-up frozen; collections only after ticks from here
         try:
             summary = node.run(stop, duration=args.duration)
         finally:
             quiet.stop()
+            if restore is not None:
+                restore()
     status = io.status
     summary.update(
         {
@@ -111,6 +114,17 @@ def run(args: argparse.Namespace) -> int:
         f"{summary['overruns']} overruns",
     )
     return status
+
+
+def _recovery_on_sigusr1(node: Any) -> Any:
+    """SIGUSR1 asks a running controller for an explicit drive recovery (``kill -USR1 PID``,
+    ``systemctl kill -s USR1 ...``); returns what restores the previous handler."""
+    import signal
+
+    if not hasattr(signal, "SIGUSR1") or threading.current_thread() is not threading.main_thread():
+        return None
+    previous = signal.signal(signal.SIGUSR1, lambda signum, frame: node.request_drive_recovery())
+    return lambda: signal.signal(signal.SIGUSR1, previous)
 
 
 # --------------------------------------------------------------------------- real time

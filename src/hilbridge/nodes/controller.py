@@ -234,6 +234,7 @@ class ControllerNode:
         self.rx_filters = rx_filters
         self.drives: Drives | None = None
         self._drives_serviced = -math.inf  # wall time of the last _service_drives (real time)
+        self._recovery_asked = False  # request_drive_recovery: for the next drive service
         self._drive_ids: frozenset[int] = frozenset()
         if drives is not None and drives.protocol != "dbc":
             self.drives = drives_class(drives.protocol)(drives, self.endpoint.send_message)
@@ -380,6 +381,9 @@ class ControllerNode:
         if drives is None:
             return
         now = self._drives_now()
+        if self._recovery_asked:
+            self._recovery_asked = False
+            self.recover_drives()
         drives.tick(now)
         faults = drives.poll_faults()
         for f in faults:
@@ -395,6 +399,15 @@ class ControllerNode:
         if self.drives is not None:
             self.drives.assume_ready(self._drives_now())
             self.safety.on_drives(self._drives_now(), True)
+
+    def request_drive_recovery(self) -> None:
+        """Ask for :meth:`recover_drives` at the loop's next drive service.
+
+        Safe from a signal handler or another thread (it only sets a flag): the
+        ``hilbridge controller`` command calls it on SIGUSR1. The request is granted or
+        refused (and counted) by the same rate limit.
+        """
+        self._recovery_asked = True
 
     def recover_drives(self) -> bool:
         """Explicit recovery after a drive fault (rate limited by the safety table).
