@@ -19,27 +19,10 @@ from hilbridge.core.params import ControllerParams
 from hilbridge.core.pipeline import ControllerCore
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.nodes.controller import ControllerNode
+from hilbridge.sdnotify import SystemdNotifier
+from hilbridge.timing import ManualClock
 
 PERIOD = 0.01
-
-
-class _Quiet:
-    """A notifier that tells nobody anything."""
-
-    watchdog_interval = None
-
-    def ready(self) -> None: ...
-    def watchdog(self) -> None: ...
-    def status(self, text: str) -> None: ...
-    def stopping(self) -> None: ...
-
-
-class _Clock:
-    def __init__(self) -> None:
-        self.now = 0.0
-
-    def __call__(self) -> float:
-        return self.now
 
 
 class Rig:
@@ -48,7 +31,7 @@ class Rig:
     def __init__(
         self, bus: can.BusABC, *, lockstep: bool, safety: SafetyParams | None = None
     ) -> None:
-        self.clock = _Clock()
+        self.clock = ManualClock()
         self.sent: list[can.Message] = []
         self.node = ControllerNode(
             bus,
@@ -57,7 +40,7 @@ class Rig:
             lockstep=lockstep,
             record=True,
             listeners=[self._listen],
-            notifier=_Quiet(),
+            notifier=SystemdNotifier(None),
             clock=self.clock,
         )
         self.robot = Codec()
@@ -70,7 +53,7 @@ class Rig:
     def position(self, counter: int, x: float, y: float, at: float | None = None) -> None:
         """The robot's position frame with E2E counter ``counter``, received at ``at``."""
         if at is not None:
-            self.clock.now = at
+            self.clock.t = at
         msg = self.robot.encode(PositionFrame(x, y), counter=counter % 16).message
         self.node.handle(msg)
 
@@ -150,7 +133,7 @@ def test_late_frame_for_a_coasted_period_is_dropped(rig: Callable[..., Rig]) -> 
         r.position(k, *_xy(k), at=k * PERIOD)
     assert len(r.sent) == 12
     # frame 3 is late: the timer ticks (1.5 periods after frame 2) and coasts over k = 3
-    r.clock.now = 2 * PERIOD + 1.6 * PERIOD
+    r.clock.t = 2 * PERIOD + 1.6 * PERIOD
     r.node.on_timer()
     assert r.node.state is ControllerState.DEGRADED
     assert r.times == [0.0, PERIOD, 2 * PERIOD, 3 * PERIOD]
@@ -173,11 +156,11 @@ def test_timer_coasts_one_period_ahead_then_holds_when_stopped(rig: Callable[...
     r = rig(lockstep=False)
     for k in (0, 1, 2):
         r.position(k, *_xy(k), at=k * PERIOD)
-    r.clock.now = 3.6 * PERIOD
+    r.clock.t = 3.6 * PERIOD
     r.node.on_timer()  # coast k = 3
-    r.clock.now = 4.6 * PERIOD
+    r.clock.t = 4.6 * PERIOD
     r.node.on_timer()  # coast k = 4
-    r.clock.now = 5.6 * PERIOD  # 3.6 periods since the last frame: stale -> stop
+    r.clock.t = 5.6 * PERIOD  # 3.6 periods since the last frame: stale -> stop
     r.node.on_timer()
     assert [tick.action for tick in r.node.ticks][3:] == ["coast", "coast", "stop"]
     assert r.times[3:] == [3 * PERIOD, 4 * PERIOD, 4 * PERIOD]  # a stop holds the time
