@@ -275,10 +275,12 @@ class Codec(DbcCodec):
                 speed, brake = 0.0, True
         self._last_angle[spec.key] = angle
         data = {
-            "Enable": int(bool(enable)),
-            "Brake": int(bool(brake)),
+            "Enable": 1 if enable else 0,
+            "Brake": 1 if brake else 0,
             "Speed": speed,
             "Angle": angle,
+            "Counter": 0,  # Counter and CRC: pack() sets them (listed: the dict is built once)
+            "CRC": 0,
         }
         return self.pack(spec, data, counter), tuple(saturated) if saturated else ()
 
