@@ -1,195 +1,44 @@
 """Controller and virtual robot as separate OS processes on SocketCAN vcan0 (issue 5).
 
 Run where the kernel has vcan, or in the VM: ``hil/with-vcan .venv/bin/python -m pytest -m
-vcan``. Under software emulation (TCG) a fresh Python process spends ~30 s importing numpy,
-python-can, cantools and filterpy, so most nodes here are forked from a multiprocessing
-forkserver that has imported hilbridge once: each node is still its own OS process (own PID,
-own SocketCAN sockets, ``kill -9``-able) running ``hilbridge.cli.main(argv)`` with the real
-command line. The can-utils test starts the installed ``hilbridge`` command itself.
+vcan``. Most nodes are forked from a forkserver that has imported hilbridge once
+(tests/vcan_nodes.py says why), each its own OS process running ``hilbridge.cli.main(argv)``
+with the real command line. The can-utils test starts the installed ``hilbridge`` command itself.
 Real-time runs use a 20 Hz sensor (the emulated machine keeps up with it; 100 Hz on a host).
 Every wait is bounded; a test that fails kills its processes.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
-import multiprocessing
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
 import pytest
+from vcan_nodes import (  # tests/ is on pythonpath; fixtures in tests/vcan/conftest.py
+    BUS,
+    RATE_HZ,
+    RT_SETS,
+    Node,
+    Nodes,
+    can_util,
+    start_candump,
+    stop_process,
+)
 
 pytestmark = pytest.mark.vcan
 
 ROOT = Path(__file__).resolve().parents[2]
 DBC = ROOT / "dbc" / "hilbridge.dbc"
-BUS = ["-i", "socketcan", "-c", "vcan0"]
-RATE_HZ = 20.0  # real-time runs: a rate the emulated machine keeps up with
-RT_SETS = ["--set", f"controller.rate_hz={RATE_HZ}"]
-NODE_TIMEOUT = 300.0  # s: longest a node process may take (emulated, loaded machine)
-PRELOAD = [
-    "hilbridge.cli",
-    "hilbridge.commands.controller",
-    "hilbridge.commands.robot",
-    "hilbridge.commands.demo",
-    "hilbridge.nodes.controller",
-    "hilbridge.nodes.robot",
-    "hilbridge.nodes.runner",
-    "hilbridge.codec",
-    "hilbridge.config",
-    "hilbridge.transport",
-    "can.interfaces.socketcan",
-]
-
-
-# --------------------------------------------------------------------------- node processes
-
-
-def _node_main(argv: list[str], out: str, err: str) -> None:
-    """Forked node: ``hilbridge ARGV`` with stdout / stderr to files; exit status = its own."""
-    for fd, path in ((1, out), (2, err)):
-        f = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        os.dup2(f, fd)
-        os.close(f)
-    from hilbridge.cli import main
-
-    sys.exit(main(argv))
-
-
-@dataclass
-class Node:
-    """A node process: forked (``proc``) or started as a command (``popen``)."""
-
-    name: str
-    out: Path
-    err: Path
-    proc: Any = None  # multiprocessing.Process
-    popen: subprocess.Popen[bytes] | None = None
-
-    @property
-    def pid(self) -> int:
-        return int(self.proc.pid if self.proc is not None else self.popen.pid)  # type: ignore[union-attr]
-
-    def alive(self) -> bool:
-        if self.proc is not None:
-            return bool(self.proc.is_alive())
-        return self.popen is not None and self.popen.poll() is None
-
-    def signal(self, signum: int) -> None:
-        if self.alive():
-            os.kill(self.pid, signum)
-
-    def wait(self, timeout: float) -> int | None:
-        if self.proc is not None:
-            self.proc.join(timeout)
-            return self.proc.exitcode  # type: ignore[no-any-return]
-        assert self.popen is not None
-        try:
-            return self.popen.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def result(self, timeout: float = NODE_TIMEOUT) -> dict[str, Any]:
-        """Wait for a clean exit (status 0) and return the node's JSON summary."""
-        status = self.wait(timeout)
-        if status is None:
-            self.signal(signal.SIGKILL)
-            self.wait(10)
-        err = self.err.read_text(errors="replace")[-3000:]
-        assert status == 0, f"{self.name} exited with {status}; stderr:\n{err}"
-        lines = self.out.read_text().strip().splitlines()
-        assert lines, f"{self.name} printed no JSON; stderr:\n{err}"
-        summary: dict[str, Any] = json.loads(lines[-1])
-        return summary
-
-
-@dataclass
-class Nodes:
-    """Starts node processes and kills whatever is left at teardown."""
-
-    ctx: Any
-    tmp: Path
-    started: list[Node] = field(default_factory=list)
-
-    def fork(self, name: str, argv: list[str]) -> Node:
-        node = Node(name, self.tmp / f"{name}.out", self.tmp / f"{name}.err")
-        node.proc = self.ctx.Process(
-            target=_node_main, args=(argv, str(node.out), str(node.err)), name=name
-        )
-        node.proc.start()
-        self.started.append(node)
-        return node
-
-    def command(self, name: str, argv: list[str]) -> Node:
-        exe = Path(sys.executable).with_name("hilbridge")
-        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "hilbridge"]
-        node = Node(name, self.tmp / f"{name}.out", self.tmp / f"{name}.err")
-        with node.out.open("wb") as out, node.err.open("wb") as err:
-            node.popen = subprocess.Popen([*cmd, *argv], stdout=out, stderr=err)
-        self.started.append(node)
-        return node
-
-    def kill_all(self) -> None:
-        for node in self.started:
-            node.signal(signal.SIGKILL)
-            node.wait(10)
-
-
-def _noop() -> None:
-    pass
-
-
-@pytest.fixture(scope="module")
-def forkserver() -> Any:
-    """A forkserver that has imported hilbridge (the first fork waits for its imports)."""
-    ctx: Any = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload([*PRELOAD, __name__])
-    t0 = time.monotonic()
-    p = ctx.Process(target=_noop)
-    p.start()
-    p.join(NODE_TIMEOUT)
-    assert p.exitcode == 0, "forkserver did not start"
-    ctx.warmup_s = time.monotonic() - t0
-    return ctx
-
-
-@pytest.fixture
-def nodes(forkserver: Any, tmp_path: Path) -> Iterator[Nodes]:
-    n = Nodes(forkserver, tmp_path)
-    try:
-        yield n
-    finally:
-        n.kill_all()
-
-
-@pytest.fixture
-def report(request: pytest.FixtureRequest) -> Callable[[str], None]:
-    """Print a figure line in the test output (shown even when output is captured)."""
-    tr = request.config.pluginmanager.getplugin("terminalreporter")
-    capman = request.config.pluginmanager.getplugin("capturemanager")
-
-    def write(line: str) -> None:
-        if tr is None:
-            return
-        with capman.global_and_fixture_disabled() if capman else contextlib.nullcontext():
-            tr.ensure_newline()
-            tr.write_line(f"[hil-vcan] {line}")
-
-    return write
-
 
 # --------------------------------------------------------------------------- bus monitor
 
@@ -361,35 +210,6 @@ def test_realtime_processes_keep_their_deadlines(
 
 
 # --------------------------------------------------------------------------- (c) can-utils
-
-
-def can_util(name: str) -> str:
-    path = shutil.which(name)
-    if path is None:
-        pytest.fail(f"{name} not found: install the Debian package can-utils")
-    return path
-
-
-def start_candump(log: Path) -> subprocess.Popen[bytes]:
-    """``candump -L vcan0 > log``, returned once it is capturing."""
-    candump, cansend = can_util("candump"), can_util("cansend")
-    with log.open("wb") as out:
-        dump = subprocess.Popen([candump, "-L", "vcan0"], stdout=out, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 10.0
-    while "7FF#" not in log.read_text():  # candump has no ready signal
-        assert dump.poll() is None and time.monotonic() < deadline, "candump did not start"
-        subprocess.run([cansend, "vcan0", "7FF#"], check=True, timeout=10)
-        time.sleep(0.1)
-    return dump
-
-
-def stop_process(proc: subprocess.Popen[bytes]) -> None:
-    proc.terminate()
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
 
 
 def test_candump_cantools_and_injected_frames(
