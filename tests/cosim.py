@@ -20,25 +20,16 @@ from hilbridge.core.drive import RobotParams
 from hilbridge.core.params import ControllerParams
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
+from hilbridge.timing import ManualClock
 from hilbridge.transport import open_bus
 
 _ids = itertools.count()
 
 
-class SimClock:
-    """The simulated clock both nodes read."""
-
-    def __init__(self) -> None:
-        self.t = 1000.0  # (a timestamp of 0 means "not stamped" to python-can)
-
-    def __call__(self) -> float:
-        return self.t
-
-
 class CoSim:
     """Advances simulated time, polling the controller at each of its deadlines."""
 
-    def __init__(self, clock: SimClock) -> None:
+    def __init__(self, clock: ManualClock) -> None:
         self.clock = clock
         self.controller: ControllerNode | None = None
 
@@ -95,7 +86,7 @@ class RobotSideBus(can.BusABC):
 class StampingBus(can.BusABC):
     """The controller's bus: stamps what it sends with simulated time."""
 
-    def __init__(self, inner: can.BusABC, clock: SimClock) -> None:
+    def __init__(self, inner: can.BusABC, clock: ManualClock) -> None:
         super().__init__(channel="cosim-controller")
         self.inner = inner
         self.clock = clock
@@ -123,10 +114,10 @@ def cosim_pair(
     robot: RobotParams | None = None,
     stamp_controller: bool = False,
     **controller_kw: object,
-) -> Iterator[tuple[RobotNode, ControllerNode, SimClock, CoSim]]:
+) -> Iterator[tuple[RobotNode, ControllerNode, ManualClock, CoSim]]:
     """A robot and a controller on a private virtual channel and one simulated clock."""
     channel = f"test-cosim-{os.getpid()}-{next(_ids)}"
-    clock = SimClock()
+    clock = ManualClock(1000.0)  # the simulated clock both nodes read (0: "not stamped")
     sim = CoSim(clock)
     buses: list[can.BusABC] = []
     try:

@@ -24,21 +24,13 @@ from hilbridge.core.params import ControllerParams
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
 from hilbridge.sdnotify import SystemdNotifier
-from hilbridge.timing import QuietGc
+from hilbridge.timing import ManualClock, QuietGc
 from hilbridge.transport import open_bus
 
 PERIOD = 0.01
 WARMUP = 300
 TICKS = 1000
 _ids = itertools.count()
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 @pytest.fixture
@@ -97,7 +89,7 @@ def _measure(step: Callable[[int], None]) -> tuple[int, int, int, list[str]]:
 def test_controller_tick_leaves_no_object(bus: Callable[[str], can.BusABC]) -> None:
     channel = f"test-alloc-c-{os.getpid()}-{next(_ids)}"
     b = bus(channel)  # nobody else on the channel: the commands go nowhere, as in a re-run
-    clock = Clock()
+    clock = ManualClock(100.0)
     node = ControllerNode(
         b,
         ControllerParams(),
@@ -131,7 +123,7 @@ def test_controller_tick_leaves_no_object(bus: Callable[[str], can.BusABC]) -> N
 def test_robot_period_leaves_no_object(bus: Callable[[str], can.BusABC]) -> None:
     channel = f"test-alloc-r-{os.getpid()}-{next(_ids)}"
     r_bus, c_bus = bus(channel), bus(channel)
-    clock = Clock()
+    clock = ManualClock(100.0)
     robot = RobotNode(r_bus, clock=clock, record=WARMUP + 2 * TICKS + 1)
     controller = Codec()
     cmds = [

@@ -16,20 +16,20 @@ from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 
 import pytest
-from cosim import CoSim, SimClock, cosim_pair  # tests/ is on pythonpath (pyproject)
+from cosim import CoSim, cosim_pair  # tests/ is on pythonpath (pyproject)
 
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
-from hilbridge.timing import sensor_periods
+from hilbridge.timing import ManualClock, sensor_periods
 
 PERIOD = 0.01
 
 
 @pytest.fixture
-def cosim() -> Iterator[Callable[..., tuple[RobotNode, ControllerNode, SimClock, CoSim]]]:
+def cosim() -> Iterator[Callable[..., tuple[RobotNode, ControllerNode, ManualClock, CoSim]]]:
     with ExitStack() as stack:
 
-        def make(**controller_kw: object) -> tuple[RobotNode, ControllerNode, SimClock, CoSim]:
+        def make(**controller_kw: object) -> tuple[RobotNode, ControllerNode, ManualClock, CoSim]:
             return stack.enter_context(cosim_pair(**controller_kw))
 
         yield make
