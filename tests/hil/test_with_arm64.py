@@ -129,3 +129,98 @@ def test_shellcheck(script: str, shell: str) -> None:
         timeout=60,
     )
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+PACKAGES_INDEX = """\
+Package: linux-image-arm64
+Source: linux-signed-arm64 (6.1.158+1)
+Version: 6.1.158-1
+Depends: linux-image-6.1.0-41-arm64 (= 6.1.158-1)
+Description: Linux for 64-bit ARMv8 machines (meta-package)
+ This package depends on the latest Linux kernel
+ Filename: pool/not/a/field.deb
+Filename: pool/main/l/linux-signed-arm64/linux-image-arm64_6.1.158-1_arm64.deb
+SHA256: 00
+
+Package: linux-image-6.1.0-41-arm64
+Version: 6.1.158-1
+Depends: kmod, linux-base (>= 4.3~), initramfs-tools (>= 0.120+deb8u2) | linux-initramfs-tool
+Filename: pool/main/l/linux-signed-arm64/linux-image-6.1.0-41-arm64_6.1.158-1_arm64.deb
+SHA256: {sha}
+
+Package: busybox-static
+Version: 1:1.35.0-4+b3
+Filename: pool/main/b/busybox/busybox-static_1.35.0-4+b3_arm64.deb
+SHA256: 11
+"""
+
+
+def _index(root: Path, sha: str = "ab") -> None:
+    lists = root / "var/lib/apt/lists"
+    lists.mkdir(parents=True)
+    name = "deb.debian.org_debian_dists_bookworm_main_binary-arm64_Packages"
+    (lists / name).write_text(PACKAGES_INDEX.format(sha=sha))
+
+
+def test_kernel_and_busybox_come_from_the_first_stages_index(tmp_path: Path) -> None:
+    _index(tmp_path)
+    index = wa.packages_index(tmp_path)
+    assert set(index) == {"linux-image-arm64", "linux-image-6.1.0-41-arm64", "busybox-static"}
+    # a description's continuation line is not a field
+    assert index["linux-image-arm64"]["Filename"].endswith("linux-image-arm64_6.1.158-1_arm64.deb")
+    assert wa.kernel_package(index) == "linux-image-6.1.0-41-arm64"
+    # neither is installed in the image: only downloaded on the host
+    assert wa.KERNEL_PACKAGE not in wa.PACKAGES and wa.BUSYBOX_PACKAGE not in wa.PACKAGES
+    del index["linux-image-6.1.0-41-arm64"]
+    with pytest.raises(wa.Arm64Error, match="kernel package"):
+        wa.kernel_package(index)
+    with pytest.raises(wa.Arm64Error, match="Packages index"):
+        wa.packages_index(tmp_path / "nothing")
+
+
+def test_download_checks_the_sha256_of_the_index(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import hashlib
+
+    deb = tmp_path / "mirror/pool/main/l/linux-signed-arm64"
+    deb.mkdir(parents=True)
+    body = b"!<arch>\n a kernel package"
+    (deb / "linux-image-6.1.0-41-arm64_6.1.158-1_arm64.deb").write_bytes(body)
+    monkeypatch.setenv("HIL_ARM64_MIRROR", (tmp_path / "mirror").as_uri())
+    for sha, ok in ((hashlib.sha256(body).hexdigest(), True), ("00" * 32, False)):
+        root = tmp_path / f"root-{ok}"
+        _index(root, sha)
+        index = wa.packages_index(root)
+        if ok:
+            out = wa.download_deb(index, "linux-image-6.1.0-41-arm64", tmp_path / "d", root / "l")
+            assert out.read_bytes() == body
+        else:
+            with pytest.raises(wa.Arm64Error, match="SHA256 mismatch"):
+                wa.download_deb(index, "linux-image-6.1.0-41-arm64", tmp_path / "e", root / "l")
+    with pytest.raises(wa.Arm64Error, match="no package"):
+        wa.download_deb(index, "htop", tmp_path / "f", root / "l")
+    with pytest.raises(wa.Arm64Error, match="cannot download"):
+        wa.download_deb(index, "busybox-static", tmp_path / "g", root / "l")
+
+
+def test_masked_units_are_unit_names() -> None:
+    suffixes = (".service", ".mount", ".automount", ".socket", ".timer")
+    assert all(u.endswith(suffixes) and " " not in u for u in wa.MASKED_UNITS)
+    # what the guide and the tests need stays: udev (device units), journald, tmpfiles
+    kept = {"systemd-udevd.service", "systemd-journald.service", "systemd-tmpfiles-setup.service"}
+    assert not kept & set(wa.MASKED_UNITS)
+
+
+def test_trim_index_keeps_the_downloaded_packages(tmp_path: Path) -> None:
+    _index(tmp_path)
+    (tmp_path / "debootstrap").mkdir()
+    debpaths = tmp_path / "debootstrap/debpaths"
+    debpaths.write_text("busybox-static /var/cache/apt/archives/busybox-static_1_arm64.deb\n")
+    assert wa.trim_index(tmp_path) == 1
+    index = wa.packages_index(tmp_path)
+    assert list(index) == ["busybox-static"]
+    assert index["busybox-static"]["SHA256"] == "11"
+    debpaths.write_text(debpaths.read_text() + "htop /var/cache/apt/archives/htop_3_arm64.deb\n")
+    with pytest.raises(wa.Arm64Error, match="htop"):
+        wa.trim_index(tmp_path)
