@@ -291,6 +291,8 @@ def main() -> int:
         wait_for("drives moving", lambda: dump.moving_since(res["t_start"]))
         res["ready"]["facts_tracking"] = process_facts(pid)
         if args.part == "full":
+            # systemd's exposure figure on the board, for the unit as installed and running
+            res["security"] = sh(f"systemd-analyze security --no-pager {CONTROLLER}", check=False)
             systemd_checks(blocks, dump, res)
         res["mono_offset_end"] = mono_offset()
         sh(f"systemctl stop {ROBOT} {CONTROLLER}")

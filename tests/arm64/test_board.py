@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -34,6 +35,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 WITH_ARM64 = ROOT / "hil" / "with-arm64"
 DBC = ROOT / "dbc" / "hilbridge.dbc"
+CONTROLLER_UNIT = "hilbridge-controller@vcan0.service"
 WHEEL = "hilbridge-0.1.0-py3-none-any.whl"  # the name docs/deploy.md installs
 # the board: Debian 12's Python 3.11 on aarch64 (glibc 2.36)
 PLATFORM = [
@@ -48,6 +50,7 @@ PLATFORM = [
     "manylinux_2_28_aarch64",
 ]
 BOARD_TIMEOUT = {"smoke": 2400.0, "full": 5400.0}  # s, boot and everything in the VM
+BUILD_TIMEOUT = 7200.0  # s, more for an image build on an empty cache
 
 
 def cache_dir() -> Path:
@@ -132,34 +135,41 @@ def run_board(part: str, stage: Path) -> Board:
     shutil.copy2(Path(__file__).with_name("on_board.py"), stage / "on_board.py")
     out = stage / "board-output.txt"
     t0 = time.monotonic()
+    argv = [
+        str(WITH_ARM64),
+        "-v",
+        "--timeout",
+        str(BOARD_TIMEOUT[part]),
+        "python3",
+        "on_board.py",
+        "--part",
+        part,
+        "--out",
+        "results.json",
+        "--ids",
+        ",".join(hex(i) for i in (*DRIVE_STATUS_IDS, HEARTBEAT_CONTROLLER_ID)),
+    ]
     with out.open("wb") as f:
-        r = subprocess.run(
-            [
-                str(WITH_ARM64),
-                "-v",
-                "--timeout",
-                str(BOARD_TIMEOUT[part]),
-                "python3",
-                "on_board.py",
-                "--part",
-                part,
-                "--out",
-                "results.json",
-                "--ids",
-                ",".join(hex(i) for i in (*DRIVE_STATUS_IDS, HEARTBEAT_CONTROLLER_ID)),
-            ],
-            cwd=stage,
-            stdin=subprocess.DEVNULL,
-            stdout=f,
-            stderr=subprocess.STDOUT,
-            timeout=BOARD_TIMEOUT[part] + 7200,  # + an image build on an empty cache
-            check=False,
-        )
+        try:
+            returncode = subprocess.run(
+                argv,
+                cwd=stage,
+                stdin=subprocess.DEVNULL,
+                stdout=f,
+                stderr=subprocess.STDOUT,
+                timeout=BOARD_TIMEOUT[part] + BUILD_TIMEOUT,
+                check=False,
+            ).returncode
+        except subprocess.TimeoutExpired:
+            # hil/with-arm64 enforces --timeout itself; this is the build hanging
+            limit = BOARD_TIMEOUT[part] + BUILD_TIMEOUT
+            f.write(f"\n(hil/with-arm64 killed by the test after {limit:.0f} s)\n".encode())
+            returncode = 124
     seconds = time.monotonic() - t0
     res: dict[str, Any] = {}
     if (stage / "results.json").is_file():
         res = json.loads((stage / "results.json").read_text())
-    return Board(part, stage, r.returncode, seconds, res, out.read_text(errors="replace"))
+    return Board(part, stage, returncode, seconds, res, out.read_text(errors="replace"))
 
 
 # --------------------------------------------------------------------------- the bus log
@@ -412,6 +422,17 @@ def test_realtime_drop_in_takes_effect(board: Board) -> None:
         f"real-time drop-in: {facts['chrt']!r}; affinity {facts['affinity']}; "
         f"locked {facts['locked_kb'] / 1024:.1f} MiB of RSS {facts['rss_kb'] / 1024:.1f} MiB"
     )
+
+
+@pytest.mark.arm64
+def test_exposure_of_the_running_unit_on_the_board(board: Board) -> None:
+    """systemd-analyze security on the board itself (not --offline), the unit running."""
+    assert board.res.get("ok"), board.fail_message()
+    table = board.res["security"]
+    m = re.search(r"Overall exposure level for \S+: (\d+\.\d+) (\w+)", table)
+    assert m, f"no exposure figure in systemd-analyze's output on the board:\n{table}"
+    assert float(m.group(1)) <= 2.0, table
+    print(f"systemd-analyze security {CONTROLLER_UNIT} on the board: {m.group(1)} {m.group(2)}")
 
 
 @pytest.mark.arm64

@@ -224,3 +224,43 @@ def test_trim_index_keeps_the_downloaded_packages(tmp_path: Path) -> None:
     debpaths.write_text(debpaths.read_text() + "htop /var/cache/apt/archives/htop_3_arm64.deb\n")
     with pytest.raises(wa.Arm64Error, match="htop"):
         wa.trim_index(tmp_path)
+
+
+def test_stage2_forced_host_fails_with_the_reason_where_binfmt_is_unusable(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(wa, "QEMU_USER", tmp_path / "no-qemu-user")
+    for mode, expected in (("auto", "vm"), ("vm", "vm")):
+        monkeypatch.setenv("HIL_ARM64_STAGE2", mode)
+        assert wa.stage2_mode() == expected
+    # CI forces host: a machine without qemu-user-static or binfmt_misc fails at once with
+    # what to install, instead of taking the VM's path (hours)
+    monkeypatch.setenv("HIL_ARM64_STAGE2", "host")
+    with pytest.raises(wa.Arm64Error, match="HIL_ARM64_STAGE2=host, but .*qemu-user-static"):
+        wa.stage2_mode()
+    monkeypatch.setenv("HIL_ARM64_STAGE2", "fast")
+    with pytest.raises(wa.Arm64Error, match="expected auto, host or vm"):
+        wa.stage2_mode()
+
+
+def test_stage2_host_needs_a_writable_binfmt_register(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    qemu, conf, binfmt = tmp_path / "qemu-aarch64", tmp_path / "qemu-aarch64.conf", tmp_path / "b"
+    qemu.write_bytes(b"")
+    conf.write_text(
+        ":qemu-aarch64:M::\\x7fELF:\\xff:/usr/libexec/qemu-binfmt/aarch64-binfmt-P:OCPF\n"
+    )
+    binfmt.mkdir()
+    (binfmt / "register").write_text("")
+    monkeypatch.setattr(wa, "QEMU_USER", qemu)
+    monkeypatch.setattr(wa, "DEBIAN_BINFMT", conf)
+    monkeypatch.setattr(wa, "BINFMT", binfmt)
+    monkeypatch.setenv("HIL_ARM64_STAGE2", "host")
+    writable = {"ok": True}
+    monkeypatch.setattr(wa.os, "access", lambda p, mode: writable["ok"])
+    assert wa.binfmt_problem() is None and wa.stage2_mode() == "host"
+    writable["ok"] = False
+    assert "not writable" in (wa.binfmt_problem() or "")
+    with pytest.raises(wa.Arm64Error, match="not writable"):
+        wa.stage2_mode()
