@@ -17,7 +17,8 @@ MARKERS = ("arm64", "arm64_smoke")
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     markexpr = config.getoption("markexpr") or ""
     for item in items:
-        mark = next((m for m in MARKERS if m in item.keywords), None)
+        # the marker itself, not item.keywords: those hold the directory's name (arm64) too
+        mark = next((m for m in MARKERS if item.get_closest_marker(m)), None)
         if mark is not None and mark not in markexpr.replace("(", " ").replace(")", " ").split():
             item.add_marker(
                 pytest.mark.skip(
