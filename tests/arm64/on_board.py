@@ -82,8 +82,11 @@ def run_step(blocks: dict[str, str], name: str, steps: list[dict[str, Any]]) -> 
     script = re.sub(r"\bcan0\b", "vcan0", blocks[name])
     log(f"guide step {name}:\n{script.rstrip()}")
     t = time.monotonic()
+    # each traced command with the wall clock: where a step spends its time (bash takes
+    # no PS4 from the environment as root)
+    timed = "PS4='+ [${EPOCHREALTIME}] '\n" + script
     r = subprocess.run(
-        ["bash", "-euxo", "pipefail", "-c", script],
+        ["bash", "-euxo", "pipefail", "-c", timed],
         capture_output=True,
         text=True,
         timeout=3600,

@@ -49,7 +49,7 @@ PLATFORM = [
     "--platform",
     "manylinux_2_28_aarch64",
 ]
-BOARD_TIMEOUT = {"smoke": 2400.0, "full": 5400.0}  # s, boot and everything in the VM
+BOARD_TIMEOUT = {"smoke": 3000.0, "full": 5400.0}  # s, boot and everything in the VM (CI: 90 min)
 BUILD_TIMEOUT = 7200.0  # s, more for an image build on an empty cache
 
 

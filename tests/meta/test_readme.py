@@ -17,6 +17,11 @@ def test_readme_opens_with_install_and_demo_then_install_and_test() -> None:
     assert "pip install" in run and run.endswith("hilbridge demo")
     assert "pip install" in test and "pytest" in test
     assert "hil/with-vcan" in test and "-m vcan" in test  # the vcan tests really run
+    # the arm64 board smoke test runs too, its image built where binfmt_misc makes it fast
+    # (HIL_ARM64_STAGE2=host: fail at once with the reason rather than take hours)
+    assert "-m arm64_smoke" in test and "HIL_ARM64_STAGE2=host" in test
+    for package in ("qemu-system-arm", "qemu-user-static", "debootstrap", "e2fsprogs"):
+        assert f" {package} " in test, package
 
 
 def test_ci_runs_the_readme_test_command() -> None:
