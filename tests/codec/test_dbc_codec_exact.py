@@ -141,3 +141,55 @@ def test_a_non_finite_value_becomes_the_range_limit_nearest_zero() -> None:
     decoded = rx.decode_values(enc.message)
     assert not isinstance(decoded, Rejection)
     assert decoded[1]["Input_Torque_FF"] == pytest.approx(0.5)
+
+
+# signals without a DBC range ([0|0]: cantools reads no minimum or maximum)
+RAW_DBC = """VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: A B
+
+BO_ 5 Raw: 3 A
+ SG_ S8 : 0|8@1- (0.5,0) [0|0] "" B
+ SG_ U8 : 8|8@1+ (2,10) [0|0] "" B
+ SG_ K2 : 16|8@1+ (2,0) [0|0] "" B
+"""
+
+
+@pytest.mark.parametrize(
+    ("values", "want", "saturated"),
+    [
+        ({"S8": -100.0, "U8": 5.0, "K2": -1.0}, {"S8": -64.0, "U8": 10.0, "K2": 0.0}, 3),
+        ({"S8": 100.0, "U8": 600.0, "K2": 600.0}, {"S8": 63.5, "U8": 520.0, "K2": 510.0}, 3),
+        ({"S8": -64.0, "U8": 10.0, "K2": 510.0}, {"S8": -64.0, "U8": 10.0, "K2": 510.0}, 0),
+        ({"S8": 63.5, "U8": 520.0, "K2": 2.6}, {"S8": 63.5, "U8": 520.0, "K2": 2.0}, 0),
+    ],
+)
+def test_a_signal_without_a_dbc_range_gets_the_range_of_its_raw_bits(
+    values: dict[str, float], want: dict[str, float], saturated: int
+) -> None:
+    """Signed 8 bits x 0.5: -64..63.5; unsigned 8 bits x 2 + 10: 10..520; x 2: 0..510. A value
+    between two raw steps is sent as the nearest (2.6 with step 2: 2)."""
+    tx, rx = DbcCodec("raw.dbc", text=RAW_DBC), DbcCodec("raw.dbc", text=RAW_DBC)
+    enc = tx.encode_values("Raw", values)
+    assert len(enc.saturated) == saturated
+    decoded = rx.decode_values(enc.message)
+    assert not isinstance(decoded, Rejection) and decoded[1] == want
+
+
+def test_compiled_is_false_unless_every_format_is_bitstruct_c(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from types import SimpleNamespace
+
+    codec = DbcCodec("drive.dbc", text=DRIVE_DBC)
+    assert codec._check_compiled()  # the compiled bitstruct.c is installed here
+    m = codec.db.messages[0]
+    pure = SimpleNamespace(big_endian=object(), little_endian=object())
+    monkeypatch.setattr(m, "_codecs", {**m._codecs, "formats": pure})
+    assert not codec._check_compiled()
+    monkeypatch.setattr(m, "_codecs", {})  # a cantools without that layout: cannot tell
+    assert not codec._check_compiled()
