@@ -133,9 +133,16 @@ def results(names: list[str]) -> dict[str, dict[str, int | None]]:
 
 
 def unresolved(module: str) -> list[str]:
-    """The mutants of ``module`` that no earlier run killed (survived, no tests, not run)."""
+    """The mutants of ``module`` no earlier run killed (survived, no tests, not run), except
+    the listed equivalents."""
     codes = results(modules())[module]
-    return sorted(m for m, c in codes.items() if c is None or c in SURVIVED | NO_TESTS)
+    equiv = equivalents()
+    return sorted(
+        m
+        for m, c in codes.items()
+        if c is None
+        or (c in SURVIVED | NO_TESTS and not (m in equiv and equivalent_status(m, equiv[m])))
+    )
 
 
 def run(module: str, max_children: int, only_unresolved: bool = False) -> tuple[float, int]:
