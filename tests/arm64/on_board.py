@@ -183,9 +183,13 @@ def process_facts(pid: int) -> dict[str, Any]:
     status = Path(f"/proc/{pid}/status").read_text()
     fields = dict(re.findall(r"^(\w+):\s+(.*)$", status, re.M))
     policy = os.sched_getscheduler(pid)
+    # the drop-in's CPUSchedulingResetOnFork=yes: the policy carries SCHED_RESET_ON_FORK
+    reset_on_fork = bool(policy & os.SCHED_RESET_ON_FORK)
+    policy &= ~os.SCHED_RESET_ON_FORK
     names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
     return {
         "policy": names.get(policy, str(policy)),
+        "reset_on_fork": reset_on_fork,
         "priority": os.sched_getparam(pid).sched_priority,
         "affinity": sorted(os.sched_getaffinity(pid)),
         "rss_kb": int(fields["VmRSS"].split()[0]),

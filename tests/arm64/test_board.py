@@ -415,6 +415,7 @@ def test_realtime_drop_in_takes_effect(board: Board) -> None:
     facts = rt["facts"]
     assert rt["show"]["SubState"] == "running"
     assert (facts["policy"], facts["priority"]) == ("SCHED_FIFO", 40), facts
+    assert facts["reset_on_fork"], facts  # CPUSchedulingResetOnFork=yes: children run normal
     assert facts["affinity"] == [3]
     assert facts["locked_kb"] > 0  # [timing] mlock = true with the drop-in's LimitMEMLOCK
     assert facts["uid"] != 0 and int(facts["cap_eff"], 16) == 0 and facts["seccomp"] == 2
