@@ -136,3 +136,26 @@ def test_dead_controller_stops_the_wheels_by_watchdog(make_bus: Callable[[], can
     assert 0.3 - 0.01 - 1e-9 <= took <= 0.3 + 0.01 + 1e-9, took
     assert loop.twin.watchdog_trips == 8
     assert all(a.error & 0x01000000 for a in loop.twin.axes)
+
+
+def test_enabled_axes_are_fed_while_nothing_is_commanded(
+    make_bus: Callable[[], can.BusABC],
+) -> None:
+    """INIT: the axes are ready but the controller commands nothing until the first
+    position; their watchdogs must not expire meanwhile (a slow start-up: some axes ready
+    long before the last one)."""
+    cfg = DrivesConfig(protocol="odrive", consumer_ms=100)
+    loop = Loop(make_bus, cfg)
+    loop.until(lambda: loop.drives.ready, 2.0)
+    t0 = loop.t
+    while loop.t - t0 < 1.0:  # one second of ticks without a command
+        loop._drain(loop.bus_c, loop.drives.handle)
+        loop.drives.tick(loop.t)
+        loop._drain(loop.bus_r, loop.twin.handle)
+        for m in loop.models:
+            m.advance(loop.t, loop.dt)
+        loop.t = round(loop.t + loop.dt, 9)
+        loop.twin.tick(loop.t)
+    assert loop.twin.watchdog_trips == 0 and loop.drives.ready
+    assert loop.drives.poll_faults() == []
+    assert [m.angle for m in loop.models] == pytest.approx([0.0] * 4)  # steering held

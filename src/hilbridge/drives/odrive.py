@@ -57,6 +57,7 @@ class _Axis:
     error: int = 0
     value: float = math.nan  # wheel units
     seen_hb: bool = False
+    last_sent: float = -math.inf  # the last frame to this axis (it feeds the axis watchdog)
 
 
 class OdriveDrives(Drives):
@@ -70,12 +71,15 @@ class OdriveDrives(Drives):
         self._by_node = {a.cfg.node_id: a for a in self.axes}
         self.codec = OdriveCodec(self._by_node)
         self._stopped = False
-        self._setpoints: list[tuple[float, float]] = [(0.0, 0.0)] * 4
+        # before the first command: zero speed, steering held where it is (no surprise move)
+        self._setpoints: list[tuple[float, float]] = [(0.0, math.nan)] * 4
+        self._now = 0.0
 
     def receive_ids(self) -> frozenset[int]:
         return frozenset(n << 5 | cmd for n in self._by_node for cmd in (0x001, 0x003, 0x009))
 
     def _send(self, axis: _Axis, command: str, **signals: float) -> None:
+        axis.last_sent = self._now
         self.send(self.codec.encode(axis.cfg.node_id, command, **signals))
 
     def _arm(self, now: float, a: _Axis) -> None:
@@ -120,7 +124,16 @@ class OdriveDrives(Drives):
         self._fault(now, a.name, kind, detail)
 
     def tick(self, now: float) -> None:
+        self._now = now
         p = self.config.startup
+        # an enabled axis whose watchdog (consumer_ms) nobody fed for half of its timeout
+        # (ready before the others, INIT, no set-points yet) gets its set-point again: the
+        # watchdog must see the controller alive, as a CiA 402 consumer sees its heartbeat;
+        # while the controller commands every tick this sends nothing
+        feed = self.config.consumer_time / 2
+        for i, a in enumerate(self.axes):
+            if a.phase in ("ready", "stopped") and not a.last_sent <= now < a.last_sent + feed:
+                self._send_setpoint(a, i // 2)
         for a in self.axes:
             if a.phase == "init":
                 self._arm(now, a)
@@ -147,19 +160,22 @@ class OdriveDrives(Drives):
                 self._fail(now, a, "heartbeat", f"none for {(now - a.last_hb) * 1e3:.0f} ms")
 
     def command(self, now: float, wheels: Sequence[tuple[float, float]]) -> None:
+        self._now = now
         self._setpoints = list(wheels)
         for i in range(len(UNITS)):
-            speed, angle = (0.0, math.nan) if self._stopped else wheels[i]
             for a in self.axes[2 * i : 2 * i + 2]:
-                if a.phase not in ("ready", "stopped"):
-                    continue
-                s = a.cfg.scaling
-                if a.kind == "traction":
-                    self._send(a, "Set_Input_Vel", Input_Vel=s.speed_to_raw(speed).raw)
-                else:
-                    target = angle if math.isfinite(angle) else a.value
-                    if math.isfinite(target):
-                        self._send(a, "Set_Input_Pos", Input_Pos=s.angle_to_raw(target).raw)
+                if a.phase in ("ready", "stopped"):
+                    self._send_setpoint(a, i)
+
+    def _send_setpoint(self, a: _Axis, unit: int) -> None:
+        speed, angle = (0.0, math.nan) if self._stopped else self._setpoints[unit]
+        s = a.cfg.scaling
+        if a.kind == "traction":
+            self._send(a, "Set_Input_Vel", Input_Vel=s.speed_to_raw(speed).raw)
+        else:
+            target = angle if math.isfinite(angle) else a.value
+            if math.isfinite(target):
+                self._send(a, "Set_Input_Pos", Input_Pos=s.angle_to_raw(target).raw)
 
     def quick_stop(self, now: float) -> None:
         """Zero velocity along the VEL_RAMP ramp; steering held; kept until :meth:`recover`."""
