@@ -27,17 +27,17 @@ def add_subparser(subparsers: Any) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument(
-        "--samples", type=int, default=20_000, help="measured samples of each kind (20000)"
+        "--samples", type=int, default=20_000, help="measured samples of each kind"
     )
     parser.add_argument(
-        "--warmup", type=int, default=2_000, help="discarded samples of each kind first (2000)"
+        "--warmup", type=int, default=2_000, help="discarded samples of each kind first"
     )
     parser.add_argument(
         "--startup-runs",
         type=int,
         default=3,
         metavar="N",
-        help="fresh processes for start-up and memory (3; 0 skips)",
+        help="fresh processes for start-up and memory (0 skips them)",
     )
     parser.add_argument(
         "--breakdown", action="store_true", help="also time each phase of tick and floor"
