@@ -13,7 +13,7 @@ from pathlib import Path
 import can
 import pytest
 
-from hilbridge.codec import Codec, DbcCodec, MessageInfo, Rejection, default_dbc_path
+from hilbridge.codec import Codec, CodecError, DbcCodec, MessageInfo, Rejection, default_dbc_path
 from hilbridge.codec.odrive import OdriveCodec
 
 # a drive-style DBC written for node 0 (IDs (node_id << 5) | command), with an extended
@@ -193,3 +193,73 @@ def test_compiled_is_false_unless_every_format_is_bitstruct_c(
     assert not codec._check_compiled()
     monkeypatch.setattr(m, "_codecs", {})  # a cantools without that layout: cannot tell
     assert not codec._check_compiled()
+
+
+def _contract_with(extra: str, attrs: str = "", drop: str = "") -> str:
+    """hilbridge.dbc with an extra message (before the comments), extra attributes, a line out."""
+    text = Codec().dbc_path.read_text()
+    if drop:
+        assert drop in text
+        text = text.replace(drop, "")
+    head, sep, tail = text.partition("\nCM_ ")
+    return head + "\n" + extra + "\n" + sep + tail + attrs
+
+
+TINY = 'BO_ 1280 Tiny: {dlc} CONTROLLER\n SG_ CRC : 0|8@1+ (1,0) [0|255] "" ROBOT\n'
+TINY_E2E = 'BA_ "HilE2EProfile" BO_ 1280 1;\nBA_ "HilE2EDataID" BO_ 1280 77;\n'
+
+
+def test_an_e2e_message_needs_room_for_crc_and_counter() -> None:
+    with pytest.raises(CodecError, match=r"^DBC tiny\.dbc: Tiny: E2E needs DLC >= 2$"):
+        DbcCodec("tiny.dbc", text=_contract_with(TINY.format(dlc=1), TINY_E2E))
+    two = DbcCodec("tiny.dbc", text=_contract_with(TINY.format(dlc=2), TINY_E2E))
+    assert two.spec("Tiny").data_id == 77
+
+
+def test_a_protected_message_without_a_data_id_does_not_fit() -> None:
+    text = _contract_with("", drop='BA_ "HilE2EDataID" BO_ 272 49;\n')
+    with pytest.raises(CodecError, match=r"^DBC p\.dbc does not fit the codec: KeyError"):
+        DbcCodec("p.dbc", text=text)
+
+
+def test_only_a_dbc_is_loaded_strictly(tmp_path: Path) -> None:
+    """Another format's text is refused, and cantools' strict checks apply (overlapping
+    signals), from text and from a file."""
+    kcd = Codec().db.as_kcd_string()
+    with pytest.raises(CodecError, match=r"^cannot load DBC k\.dbc: .*Invalid syntax"):
+        DbcCodec("k.dbc", text=kcd)
+    overlap = DRIVE_DBC.replace("SG_ Axis_State : 32|8@1+", "SG_ Axis_State : 28|8@1+")
+    with pytest.raises(CodecError, match=r"^cannot load DBC o\.dbc: .*overlap"):
+        DbcCodec("o.dbc", text=overlap)
+    path = tmp_path / "o.dbc"
+    path.write_text(overlap)
+    with pytest.raises(CodecError, match=r"overlap"):
+        DbcCodec(path)
+
+
+def test_a_database_that_is_not_can_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    import cantools
+
+    monkeypatch.setattr(cantools.database, "load_file", lambda *a, **k: object())
+    with pytest.raises(CodecError, match=r"^x\.cdd is not a CAN database$"):
+        DbcCodec("x.cdd")
+
+
+def test_the_contract_codec_does_not_know_the_dbcs_other_messages(tmp_path: Path) -> None:
+    path = tmp_path / "more.dbc"
+    path.write_text(_contract_with(TINY.format(dlc=2)))
+    codec = Codec(path)
+    r = codec.decode(can.Message(arbitration_id=1280, data=bytes(2), is_extended_id=False))
+    assert r == Rejection("unknown_id", 1280, "ID 0x500 not in the DBC")
+
+
+def test_the_raw_value_is_rounded_after_the_offset() -> None:
+    """raw = round((v - offset) / scale), half to even (cantools): offset 0.5: 1.2 -> raw 1
+    -> 1.5; offset 1: 2.5 -> raw 1.5 -> 2 -> 3.0 (rounding v first would give 1.5 and 2.0)."""
+    text = RAW_DBC.replace('(0.5,0) [0|0] "" B', '(1,0.5) [0|0] "" B').replace(
+        '(2,10) [0|0] "" B', '(1,1) [0|0] "" B'
+    )
+    tx, rx = DbcCodec("r.dbc", text=text), DbcCodec("r.dbc", text=text)
+    decoded = rx.decode_values(tx.encode_values("Raw", {"S8": 1.2, "U8": 2.5, "K2": 0.0}).message)
+    assert not isinstance(decoded, Rejection)
+    assert (decoded[1]["S8"], decoded[1]["U8"]) == (1.5, 3.0)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import pytest
 
 from hilbridge.codec.e2e import CounterReceiver, CounterSender
+from hilbridge.core.validators import ParameterError
 
 FID = 0x110
 
@@ -49,3 +50,16 @@ def test_an_accepted_frame_forgets_the_pending_stale_one() -> None:
     # 11 follows the stale 10, but that one is forgotten: from 1 it is a step of 10
     assert rx.check(FID, 11) == ("counter_stale", 10)
     assert rx.check(0x101, 3) == (None, 0)  # another message has its own history
+
+
+@pytest.mark.parametrize("n", [1, 15])
+def test_max_delta_counter_is_1_to_15(n: int) -> None:
+    assert CounterReceiver(n).max_delta_counter == n
+
+
+@pytest.mark.parametrize("n", [0, 16])
+def test_max_delta_counter_outside_1_to_15_names_the_field(n: int) -> None:
+    with pytest.raises(ParameterError) as err:
+        CounterReceiver(n)
+    assert err.value.field == "max_delta_counter"
+    assert str(err.value) == f"max_delta_counter: must be in 1..15, got {n}"
