@@ -141,3 +141,16 @@ def test_sensor_outage_resumes_where_the_robot_stopped() -> None:
     catch = run_scenario(BY_NAME["sensor_outage"], catch_cfg)
     assert hold.rms_after_recovery is not None and catch.rms_after_recovery is not None
     assert hold.rms_after_recovery < 0.3 * catch.rms_after_recovery, (hold, catch)
+
+
+def test_sensor_outage_error_is_back_within_two_seconds() -> None:
+    """Issue 15: 0.5 s without the sensor at 12 s (the controller converged), ``hold``: the
+    true error is back under 2x the fault-free ``rms_ss`` within 2 s of the sensor's return
+    (``hilbridge scenarios --only sensor_outage --start 12``; simulated clock). It took ~9 s
+    before the start phase modelled the brake's timing and the drives' response."""
+    cfg = SuiteConfig(start=12.0)
+    scn = BY_NAME["sensor_outage"]
+    result = run_scenario(scn, cfg, baseline(cfg, [scn]))
+    assert result.passed, result.failures
+    assert result.error_recovery_s is not None, result  # None: not back within the run
+    assert result.error_recovery_s <= 2.0, result

@@ -157,3 +157,50 @@ def test_exact_clamp_on_predict() -> None:
     obs.p3, obs.p4 = 99.0, -99.0
     obs.predict(1.0, 0.0, 0.01)
     assert (obs.p3, obs.p4) == (99.0, -99.0)
+
+
+def test_sub_steps_of_one_interval_add_up() -> None:
+    """Two predicts before a correction are one interval in two steps (the braking model's
+    sub-steps after a stop): the predicted position has both displacements. (It kept only
+    the last one, and the first correction after a stop read the braking distance as a
+    heading error.)"""
+    whole, halves = RobustObserver(ObserverParams()), RobustObserver(ObserverParams())
+    for obs in (whole, halves):
+        obs.reset(0.0, 1.0, 2.0)
+    dx, dy = whole.predict(1.5, 0.0, 0.02)
+    a = halves.predict(1.5, 0.0, 0.01)
+    b = halves.predict(1.5, 0.0, 0.01)
+    assert (a[0] + b[0], a[1] + b[1]) == pytest.approx((dx, dy), rel=1e-12)
+    assert halves.predicted_position == pytest.approx(whole.predicted_position, rel=1e-12)
+    assert halves.predicted_position == pytest.approx((1.0 + dx, 2.0 + dy), rel=1e-12)
+    # a correction closes the interval: the next one starts from the corrected position
+    halves.correct(1.0 + dx, 2.0 + dy)
+    c = halves.predict(1.5, 0.0, 0.01)
+    assert halves.predicted_position == pytest.approx((1.0 + dx + c[0], 2.0 + dy + c[1]))
+
+
+@pytest.mark.parametrize("form", ["exact", "euler", "literal"])
+def test_a_shift_is_not_heading_information(form: str) -> None:
+    """shift(d) then correct(prediction + d): the estimates are those of correct(prediction)."""
+    params = (
+        ObserverParams(form="literal")
+        if form == "literal"
+        else ObserverParams(discretisation=form, p3_0=0.1, p4_0=0.9)
+    )
+    shifted, plain = RobustObserver(params), RobustObserver(params)
+    for obs in (shifted, plain):
+        obs.reset(0.3, 1.0, 2.0)
+        obs.predict(1.5, 0.4, 0.01)
+    x, y = plain.predicted_position
+    want = plain.correct(x + 0.001, y - 0.002)
+    shifted.shift(0.03, -0.02)
+    assert shifted.predicted_position == pytest.approx((x + 0.03, y - 0.02), rel=1e-12)
+    assert shifted.correct(x + 0.031, y - 0.022) == pytest.approx(want, rel=1e-9, abs=1e-12)
+
+
+def test_turn_rotates_the_estimate() -> None:
+    obs = RobustObserver(ObserverParams(p3_0=0.6, p4_0=0.8))
+    obs.reset(0.0, 0.0, 0.0)
+    obs.turn(0.1)  # heading + 0.1 rad: (sin, cos) of beta + 0.1
+    beta = math.atan2(0.6, 0.8) + 0.1
+    assert (obs.p3, obs.p4) == pytest.approx((math.sin(beta), math.cos(beta)), rel=1e-12)

@@ -43,6 +43,9 @@ def generic_control(self: ControllerCore, t: float, dt: float) -> TickOutput:
     f, omega, sat = dfl_inverse(xi1, xi2, p3, p4, zeta, lim)
     v = zeta
     sat = sat or zeta >= self._zeta_max
+    # starting after a stop ("hold"): the command leads the drives' speed lag by tau_d f
+    lead = self._tau_d * f if self._starting else 0.0
+    v = zeta + lead
     prev = self._angles
     setpoints = wheel_setpoints_at(v, omega, self._positions, prev)
     speeds = [s for s, _ in setpoints]
@@ -53,7 +56,8 @@ def generic_control(self: ControllerCore, t: float, dt: float) -> TickOutput:
         k = speed_max / s_max
         v, omega = v * k, omega * k
         speeds = [s * k for s in speeds]
-        self._zeta = max(v, self._zeta_min)
+        lead *= k
+        self._zeta = max(v - lead, self._zeta_min)
         sat = True
     elapsed = self._dt0 if self._t_out is None else max(t - self._t_out, 0.0)
     self._t_out = t
@@ -73,7 +77,7 @@ def generic_control(self: ControllerCore, t: float, dt: float) -> TickOutput:
     self._angles = (angles[0], angles[1], angles[2], angles[3])
     self._speeds = (speeds[0], speeds[1], speeds[2], speeds[3])
     self._f = f
-    self._v_held, self._omega_held = v, omega
+    self._v_held, self._omega_held = v - lead, omega  # the model's speed: zeta, not the lead
     fin = pipeline._fin
     return TickOutput(
         t=t,
@@ -141,3 +145,33 @@ def test_the_generic_path_is_really_swapped_in(monkeypatch: pytest.MonkeyPatch) 
     ref = ControllerCore(sp.controller)
     ref.step(0.0, 3.0, 1.0)
     assert outs != [repr(ref.step(0.01, 3.01, 1.0))]
+
+
+def _stop_and_resume(generic: bool) -> tuple[list[str], int]:
+    """Track on the path, stop 0.5 s ("hold"), resume with the robot on the reference: the
+    repr of every tick, and how many commanded a speed other than zeta (the start phase)."""
+    outs: list[str] = []
+    leads = 0
+    with pytest.MonkeyPatch.context() as mp:
+        if generic:
+            mp.setattr(ControllerCore, "_control", generic_control)
+        c = ControllerCore(ControllerParams())
+        for k in range(300):
+            r = c._traj.ref(k * 0.01)
+            outs.append(repr(c.step(k * 0.01, r.x, r.y)))
+        outs.append(repr(c.stop(3.0)))
+        out = c.stop(3.5)
+        tau = out.t_ref
+        for k in range(351, 700):
+            r = c._traj.ref(tau)
+            out = c.step(k * 0.01, r.x, r.y)
+            tau = out.t_ref
+            leads += out.v != c.zeta
+            outs.append(repr(out))
+    return outs, leads
+
+
+def test_fast_path_equals_the_generic_path_through_a_stop() -> None:
+    (fast, leads), (generic, _) = _stop_and_resume(False), _stop_and_resume(True)
+    assert leads > 50  # the start phase (its speed lead) ran
+    assert fast == generic

@@ -6,8 +6,9 @@ import math
 
 import pytest
 
-from hilbridge.core.params import ControllerParams, ParameterError, TrajectorySpec
-from hilbridge.core.pipeline import ControllerCore
+from hilbridge.core.observer import arc_displacement
+from hilbridge.core.params import ControllerParams, Limits, ParameterError, TrajectorySpec
+from hilbridge.core.pipeline import START_TAUS, ControllerCore, TickOutput
 from hilbridge.core.trajectory import PaperCircle, nearest_time
 
 DT = 0.01
@@ -123,3 +124,78 @@ def test_nearest_time() -> None:
     assert nearest_time(traj, x, y, 3.0, 3.0 + 2 * math.pi + 0.5, DT) == pytest.approx(
         3.2, abs=1e-6
     )
+
+
+def _stopped(c: ControllerCore, gap: int = 60, noise: float = 0.0) -> tuple[TickOutput, int]:
+    """Track on the path for 3 s, then stop for ``gap`` periods in one interval (as a node's
+    SAFE_STOP through a sensor outage: a stop tick, then one when the sensor is back)."""
+    for k in range(300):
+        x, y = on_path(k * DT)
+        c.step(k * DT, x + noise * math.sin(10.0 * k * DT), y + noise * math.cos(10.0 * k * DT))
+    c.stop(300 * DT)
+    return c.stop((300 + gap) * DT), 300 + gap
+
+
+def test_the_first_tick_after_a_long_stop_keeps_the_heading_where_the_model_stands() -> None:
+    """Measured where the braking model stands: nothing to correct. (The observer kept only
+    the last braking sub-step as its prediction and read ~0.4 m of braking as a heading
+    error: 0.07 rad, ~9 s to decay.)"""
+    c = core("hold")
+    out, k = _stopped(c)
+    nxt = c.step((k + 1) * DT, out.x_f, out.y_f)
+    assert (nxt.p3_hat, nxt.p4_hat) == pytest.approx((out.p3_hat, out.p4_hat), abs=1e-9)
+
+
+def test_a_robot_that_braked_further_turned_further_on_its_arc() -> None:
+    """Measured ``ds`` further along the heading than the braking model (the brake began
+    later): the heading estimate turns by ``kappa ds``, ``kappa = omega / v`` of the arc the
+    brake began on, and the estimate moves there (noise-free: the innovations before the
+    stop were ~0, the braking model's timing takes the whole difference)."""
+    c = core("hold")
+    out = c.step(0.0, *on_path(0.0))
+    for k in range(1, 700):  # a robot that moves exactly as the model predicts
+        dx, dy, _, _ = arc_displacement(out.p3_hat, out.p4_hat, out.v, out.omega, DT)
+        out = c.step(k * DT, out.x_f + dx, out.y_f + dy)
+    kappa = out.omega / out.v
+    c.stop(700 * DT)
+    out = c.stop(760 * DT)
+    ds = 0.02
+    z = (out.x_f + ds * out.p4_hat, out.y_f + ds * out.p3_hat)
+    nxt = c.step(761 * DT, *z)
+    turned = math.atan2(nxt.p3_hat, nxt.p4_hat) - math.atan2(out.p3_hat, out.p4_hat)
+    assert abs(kappa * ds) > 0.002
+    assert turned == pytest.approx(kappa * ds, rel=1e-3)
+    assert (nxt.x_f, nxt.y_f) == pytest.approx(z, abs=1e-5)  # of the 20 mm
+
+
+def _leads(c: ControllerCore, noise: float = 0.0) -> list[float]:
+    """Commanded speed minus the model's (zeta) over 4 s after a stop, the robot on the
+    reference."""
+    out, k = _stopped(c, noise=noise)
+    tau = out.t_ref
+    leads = []
+    for j in range(1, 400):
+        x, y = on_path(tau)
+        o = c.step((k + j) * DT, x, y)
+        tau = o.t_ref
+        leads.append(o.v - c.zeta)
+    return leads
+
+
+def test_the_start_phase_leads_the_drives_lag_then_ends() -> None:
+    """Starting after a stop the command leads by ``drive_tau * f`` (f ~ 2 m/s^2 on the
+    ramp); START_TAUS drive_tau after the ramp the steady-state model holds again."""
+    leads = _leads(core("hold"))
+    tau_d = ControllerParams().limits.drive_tau
+    assert max(leads[10:90]) == pytest.approx(tau_d * 2.0, rel=0.5)
+    assert min(leads[10:90]) > 0.0
+    end = 100 + round(START_TAUS * tau_d / DT) + 5  # the 1 s ramp, then START_TAUS tau_d
+    assert set(leads[end:]) == {0.0}
+    lagless = ControllerCore(ControllerParams(limits=Limits(drive_tau=0.0)))
+    assert set(_leads(lagless)) == {0.0}
+
+
+def test_under_heavy_noise_or_with_catch_up_there_is_no_start_phase() -> None:
+    """With the paper's fast noise (0.3 m) the measurement does not resolve the start."""
+    assert set(_leads(core("hold"), noise=0.3)) == {0.0}
+    assert set(_leads(core("catch_up"))) == {0.0}

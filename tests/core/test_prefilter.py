@@ -39,3 +39,17 @@ def test_motion_prefilter_follows_model_displacement_without_lag() -> None:
             worst_cv = max(worst_cv, math.hypot(xc - zx, yc - zy))
     assert worst_pf < 1e-12
     assert worst_cv > 1e-3  # constant velocity lags on the curve
+
+
+@pytest.mark.parametrize("model", ["motion", "cv", "none"])
+def test_shift_moves_the_estimate_and_keeps_the_covariance(model: str) -> None:
+    a, b = Prefilter(PrefilterParams(model=model)), Prefilter(PrefilterParams(model=model))
+    for pf in (a, b):
+        pf.reset(1.0, 2.0)
+        pf.predict(0.01, 0.02, 0.0)
+    a.shift(0.5, -0.25)
+    assert (a.x, a.y) == pytest.approx((b.x + 0.5, b.y - 0.25), rel=1e-15)
+    # the same gain: the update moves both by the same fraction of their innovations
+    xa, ya = a.update(1.5 + 0.5, 2.0 - 0.25)
+    xb, yb = b.update(1.5, 2.0)
+    assert (xa - 0.5, ya + 0.25) == pytest.approx((xb, yb), rel=1e-12)

@@ -110,6 +110,7 @@ class RobustObserver:
         self._py = 0.0
         self._px_pred = 0.0  # predicted position at the current sample (m)
         self._py_pred = 0.0
+        self._open = False  # predicted since the last correction (sub-steps add up)
         self._t = 0.0
         self._t_gain = 0.0  # time origin of the gain schedule (15)
         # gain (15) constants, looked up once per tick otherwise
@@ -136,8 +137,11 @@ class RobustObserver:
         is as uncertain as at the start: the gain goes back to ``l_o`` and decays again.
         """
         self._t_gain = self._t
+        self._sync_bar()
+
+    def _sync_bar(self) -> None:
+        """Euler forms: keep ``p_hat = p_bar + l p`` after ``p_hat``, ``p`` or ``l`` was set."""
         if self._euler:
-            # keep p_hat = p_bar + l p (the bar states follow the new gain)
             l_t = self.gain(self._t)
             if self._literal:
                 self._p3_bar = self.p3 - l_t * self._px
@@ -145,6 +149,32 @@ class RobustObserver:
             else:
                 self._p3_bar = self.p3 - l_t * self._py
                 self._p4_bar = self.p4 - l_t * self._px
+
+    def shift(self, dx: float, dy: float) -> None:
+        """Move the predicted position at the current sample by ``(dx, dy)`` (m).
+
+        A displacement the model missed that tells nothing about the heading (the first
+        sample after a stop: the braking model is off by when the brake began): the next
+        :meth:`correct` does not read it as a heading error. The estimates are kept.
+        """
+        self._px_pred += dx
+        self._py_pred += dy
+        if self._euler:
+            # p_hat = p_bar + l p at the correction: the bar states absorb l * shift
+            l_t = self.gain(self._t)
+            if self._literal:
+                self._p3_bar -= l_t * dx
+                self._p4_bar += l_t * dy
+            else:
+                self._p3_bar -= l_t * dy
+                self._p4_bar -= l_t * dx
+
+    def turn(self, theta: float) -> None:
+        """Rotate the estimate ``(p3_hat, p4_hat)`` by ``theta`` (rad), as a heading change."""
+        c, s = math.cos(theta), math.sin(theta)
+        p3, p4 = self.p3, self.p4
+        self.p3, self.p4 = _clamp(p3 * c + p4 * s), _clamp(p4 * c - p3 * s)
+        self._sync_bar()
 
     def reset(self, t: float, px: float, py: float) -> None:
         """Start at time ``t`` (s) from the initial estimates with position ``(px, py)`` (m)."""
@@ -154,6 +184,7 @@ class RobustObserver:
         self._t_gain = 0.0
         self._px = self._px_pred = px
         self._py = self._py_pred = py
+        self._open = False
         l_t = self.gain(t)
         if self._literal:
             self._p3_bar = self.p3 - l_t * px
@@ -179,6 +210,11 @@ class RobustObserver:
         tuple of float
             Predicted displacement ``(dx, dy)`` (m) over the interval, ``zeta * p_hat * dt``
             integrated on the model (the motion prefilter's control input).
+
+        Notes
+        -----
+        Several calls before the next :meth:`correct` or :meth:`coast` are sub-steps of one
+        interval: the predicted position adds their displacements up.
         """
         t0 = self._t
         if self._euler:
@@ -198,8 +234,14 @@ class RobustObserver:
             self.p3 = p3 if -P_CLAMP <= p3 <= P_CLAMP else _clamp(p3)
             self.p4 = p4 if -P_CLAMP <= p4 <= P_CLAMP else _clamp(p4)
         self._t = t0 + dt
-        self._px_pred = self._px + dx
-        self._py_pred = self._py + dy
+        if self._open:
+            # a further sub-step of the same interval: displacements add up
+            self._px_pred += dx
+            self._py_pred += dy
+        else:
+            self._px_pred = self._px + dx
+            self._py_pred = self._py + dy
+            self._open = True
         return dx, dy
 
     def correct(self, px: float, py: float) -> tuple[float, float]:
@@ -224,6 +266,7 @@ class RobustObserver:
             self.p3 = p3 if -P_CLAMP <= p3 <= P_CLAMP else _clamp(p3)
             self.p4 = p4 if -P_CLAMP <= p4 <= P_CLAMP else _clamp(p4)
         self._px, self._py = px, py
+        self._open = False
         return self.p3, self.p4
 
     def coast(self) -> tuple[float, float]:
@@ -237,6 +280,7 @@ class RobustObserver:
         if self._euler:
             return self.correct(self._px_pred, self._py_pred)
         self._px, self._py = self._px_pred, self._py_pred
+        self._open = False
         return self.p3, self.p4
 
     @property

@@ -256,6 +256,12 @@ class Limits:
     brake_decel : float
         Deceleration of the robot under a brake command (m/s^2): the controller's model of
         a stop (``trajectory.on_stop = "hold"``); the drives' ``drive.brake_decel``.
+    drive_tau, drive_accel, drive_steer_rate : float
+        The controller's model of the drive units' response while the robot starts again
+        after a stop (``trajectory.on_stop = "hold"``, see :mod:`~hilbridge.core.pipeline`):
+        speed-loop time constant (s, 0 = no lag), its rate limit (m/s^2) and the steering
+        servo's rate (rad/s); the drives' ``drive.tau_speed``, ``drive.accel_max`` and
+        ``drive.steer_rate_max``.
     """
 
     wheel_speed_max: float = 5.0  # = the DBC range of WheelCmd speed
@@ -266,6 +272,9 @@ class Limits:
     f_max: float = 20.0
     theta_min: float = 0.3
     brake_decel: float = 5.0  # = DriveParams.brake_decel
+    drive_tau: float = 0.05  # = DriveParams.tau_speed
+    drive_accel: float = 6.0  # = DriveParams.accel_max
+    drive_steer_rate: float = 8.0  # = DriveParams.steer_rate_max
 
     def __post_init__(self) -> None:
         for name in (
@@ -277,8 +286,11 @@ class Limits:
             "f_max",
             "theta_min",
             "brake_decel",
+            "drive_accel",
+            "drive_steer_rate",
         ):
             _positive("limits", name, getattr(self, name))
+        _nonneg("limits", "drive_tau", self.drive_tau)
         if self.steer_angle_max > math.pi / 2 + 1e-12:
             raise ParameterError(
                 "limits.steer_angle_max", f"must be <= pi/2, got {self.steer_angle_max}"

@@ -30,6 +30,59 @@ heading), and the reference resumes at the robot's speed: ``tau' = sigma`` ramps
 ``trajectory.resume_accel`` (path acceleration), its derivatives time-scaled (``r' sigma``,
 ``r'' sigma^2 + r' sigma'``). The robot continues from where it stopped instead of racing to
 catch up. ``"catch_up"``: ``tau = t`` always, and a stop is a standstill of the model.
+
+Starting again after a stop (``"hold"``)
+    The steady-state model (the robot moves at the held twist ``(zeta, omega)``) is wrong
+    while the drives start from rest, and the observer (14) turns every model error into a
+    heading error that decays only as ``exp(-l zeta t)`` (23), with ``l -> l_a`` slowly: a
+    0.07 rad heading error at the restart left a 20 mm tracking error that took ~9 s to go.
+    The model errors that made it are removed where they arise:
+
+    0. *Sub-steps.* A stop spanning several periods is integrated in sub-steps; the observer
+       kept only the last one's displacement as its predicted position, so the first
+       correction after the stop read the whole braking distance as a heading error
+       (``l * 0.37 m``). Sub-steps of one interval now add up
+       (:meth:`~.observer.RobustObserver.predict`).
+    1. *When the brake began.* The model brakes from the first stop tick; the drives from
+       when the command reached them. The first measurement after the stop, ``z``, is off
+       the braking model's position ``x_pred``, mostly along the arc the held steering
+       drove. Its part that the braking timing explains is weighed as a Kalman update of
+       that timing: ``d = K (z - x_pred)``, ``K = s_b^2 / (s_b^2 + s_z^2)`` with
+       ``s_b = |v_0| dt`` (a period's travel at the speed the brake began at) and
+       ``s_z^2`` the running mean square of the prefilter's innovation per axis (time
+       constant ``INNOVATION_WINDOW_S``: the measurement's spread as seen). ``d`` moves the
+       prefilter's estimate and the observer's predicted position alike
+       (:meth:`~.prefilter.Prefilter.shift`, :meth:`~.observer.RobustObserver.shift`), so
+       the correction that follows does not read it as heading information; and since the
+       robot drove ``ds = d . p_hat`` further on the arc of curvature
+       ``kappa = omega_0 / v_0`` (the twist of the wheel speeds and angles the brake began
+       with), its heading turned by ``kappa ds`` more: ``p_hat`` is rotated by it
+       (``|ds| <= |v_0| (t - t_stop)``). Without noise ``K ~ 1``; under the paper's fast
+       noise ``K ~ 0.01`` (the update is what it was).
+    2. *The drives' response.* While starting, the model's twist over an interval is not the
+       command but what the drive units make of it: each wheel's speed follows its last
+       setpoint ``s_c`` through the speed loop's first-order lag
+       ``s(t + dt) = s + clip((s_c - s)(1 - exp(-dt / tau_d)), +-a_d dt)``, its angle
+       moves to the commanded one at ``<= w_d dt``, from the wheel state the braking model
+       ends in (``limits.drive_tau``, ``drive_accel``, ``drive_steer_rate``). The twist of
+       the interval is the least-squares rigid-body twist of the wheels' mean state
+       (:func:`~.kinematics.body_twist_from_wheels`). Near standstill the law asks for fast
+       turns the wheels cannot make at once (they must steer first); a model that assumed
+       them rotated ``p_hat`` by 0.03 rad that the robot never turned.
+    3. *The speed loop's lag under acceleration.* The law's model is ``x' = zeta p``: for a
+       first-order lag the speed lags ``zeta`` by ``tau_d zeta' = tau_d f``, a bias of
+       0.1 m/s on the 2 m/s^2 ramp that left the robot ~60-100 mm behind. The command leads
+       by it (feed-forward), ``v_c = zeta + tau_d f``: then ``s' = (v_c - s) / tau_d = f``
+       when ``s = zeta``, i.e. the drives' speed follows ``zeta``. The model keeps ``zeta``
+       as its speed.
+
+    Items 2 and 3 form the start phase. It is entered when the measurements resolve the
+    start (``s_z <=`` a period's travel at path speed): under heavy noise the start is lost
+    in it, and ``tau_d f`` would feed the noise of ``f`` forward (with the paper's fast
+    noise the phase made the tracking after an outage worse). It ends ``START_TAUS tau_d``
+    after ``sigma`` reached 1 (the lag's transient is then ``e^-10`` of its start); from
+    there the steady-state model holds again. Runs without a stop enter neither it nor
+    item 1 (bit for bit the same ticks as ``"catch_up"``).
 """
 
 from __future__ import annotations
@@ -53,6 +106,12 @@ POSITION_MAX = 1.0e6
 #: this much path time after the reference time at which the stop began (s): a robot braking
 #: from path speed stands within it.
 RESUME_SEARCH_S = 2.0
+#: ``on_stop = "hold"``: time constant (s) of the running mean square of the prefilter's
+#: innovation, the measurement's spread the braking model's position is weighed against.
+INNOVATION_WINDOW_S = 0.5
+#: ``on_stop = "hold"``: the start phase after a stop lasts this many ``limits.drive_tau``
+#: after the resume ramp reached the path speed.
+START_TAUS = 10.0
 
 _HALF_PI = 0.5 * math.pi
 _HALF_PI_TOL = _HALF_PI + 1e-12  # as in kinematics.nearest_equivalent
@@ -192,6 +251,10 @@ class ControllerCore:
         self._hold = params.trajectory.on_stop == "hold"
         self._resume_accel = params.trajectory.resume_accel
         self._brake = lim.brake_decel
+        self._innov_a = min(1.0, self._dt0 / INNOVATION_WINDOW_S)
+        self._tau_d = lim.drive_tau
+        self._accel_d = lim.drive_accel
+        self._steer_rate_d = lim.drive_steer_rate
         self._geometry = params.geometry
         self.reset()
 
@@ -217,6 +280,11 @@ class ControllerCore:
         self._sigma = 1.0  # reference time rate d(tau)/dt (< 1 while resuming)
         self._dsigma = 0.0  # its rate of change (1/s)
         self._brake_speeds = self._speeds  # "hold": wheel speeds (m/s) when the brake began
+        self._innov2 = p.prefilter.r  # mean square innovation per axis (m^2), as configured
+        self._starting = False  # "hold": the drives start again after a stop (module doc)
+        self._start_left = 0.0  # s of the start phase left once sigma = 1
+        self._drive_speeds = [0.0, 0.0, 0.0, 0.0]  # the start phase's model wheels (m/s)
+        self._drive_angles = [0.0, 0.0, 0.0, 0.0]  # (rad)
         self.ticks = 0
         self.coasts = 0
         self.stops = 0
@@ -253,7 +321,13 @@ class ControllerCore:
             self.ticks += 1
             return self._control(t0, 0.0)
         dt = self._advance(t)
+        if self._stopped and self._hold:
+            self._restart_estimates(x_meas, y_meas)
         if dt > 0.0:
+            if not self._stopped:
+                # mean square of the innovation per axis (m^2), for _restart_estimates
+                ix, iy = x_meas - self._pf.x, y_meas - self._pf.y
+                self._innov2 += self._innov_a * (0.5 * (ix * ix + iy * iy) - self._innov2)
             x_f, y_f = self._pf.update(x_meas, y_meas)
             self._obs.correct(x_f, y_f)
         # else: same time stamp again (or earlier): no time has passed, keep the state
@@ -293,6 +367,7 @@ class ControllerCore:
             self._t_ref_stop = self._t_ref
             self._t_stop = self._t
             self._brake_speeds = self._speeds  # "hold": the model brakes from these
+            self._starting = False  # the braking model takes over (a new start follows)
         self._v_held = self._omega_held = 0.0
         self._f = 0.0
         return self._idle(self._t)
@@ -305,7 +380,11 @@ class ControllerCore:
             return 0.0
         if self._hold and self._stopped:
             return self._advance_braking(dt)
-        dx, dy = self._obs.predict(self._v_held, self._omega_held, dt)
+        if self._starting:
+            v, omega = self._drive_twist(dt)
+        else:
+            v, omega = self._v_held, self._omega_held
+        dx, dy = self._obs.predict(v, omega, dt)
         self._pf.predict(dt, dx, dy)
         self._zeta = compensator_step(self._zeta, self._f, dt, self._zeta_min, self._zeta_max)
         self._t += dt
@@ -321,7 +400,48 @@ class ControllerCore:
                 self._sigma = 1.0
         else:
             self._t_ref += dt
+        if self._starting and self._sigma >= 1.0:
+            self._start_left -= dt
+            if self._start_left <= 0.0:
+                self._starting = False
         return dt
+
+    def _drive_twist(self, dt: float) -> tuple[float, float]:
+        """ "hold", starting after a stop: the model's body twist over the next ``dt`` (s).
+
+        Each wheel follows its setpoint as a drive unit does (module docstring, item 2);
+        the twist is that of the wheels' mean state over the interval.
+        """
+        tau = self._tau_d
+        lag = -math.expm1(-dt / tau) if tau > 0.0 else 1.0
+        dv = self._accel_d * dt
+        da = self._steer_rate_d * dt
+        s0, a0 = self._drive_speeds, self._drive_angles
+        s1 = [s + min(max((c - s) * lag, -dv), dv) for s, c in zip(s0, self._speeds, strict=True)]
+        a1 = [a + min(max(c - a, -da), da) for a, c in zip(a0, self._angles, strict=True)]
+        self._drive_speeds, self._drive_angles = s1, a1
+        return body_twist_from_wheels(
+            [0.5 * (p + q) for p, q in zip(s0, s1, strict=True)],
+            [0.5 * (p + q) for p, q in zip(a0, a1, strict=True)],
+            self._geometry,
+        )
+
+    def _restart_estimates(self, x_meas: float, y_meas: float) -> None:
+        """First measured tick after stops ("hold"): module docstring, item 1."""
+        v0, w0 = body_twist_from_wheels(self._brake_speeds, self._angles, self._geometry)
+        if not abs(v0) > SPEED_EPS:
+            return  # the robot stood when stopped: the braking model had nothing to time
+        var_b = (v0 * self._dt0) ** 2
+        gain = var_b / (var_b + self._innov2)
+        dx, dy = gain * (x_meas - self._pf.x), gain * (y_meas - self._pf.y)
+        if not (math.isfinite(dx) and math.isfinite(dy)):
+            return
+        obs = self._obs
+        ds = dx * obs.p4 + dy * obs.p3
+        reach = abs(v0) * max(self._t - self._t_stop, 0.0)
+        obs.turn(w0 / v0 * min(max(ds, -reach), reach))
+        self._pf.shift(dx, dy)
+        obs.shift(dx, dy)
 
     def _brake_twist(self, t: float) -> tuple[float, float]:
         """ "hold": the model's body twist (m/s, rad/s) at sensor time ``t`` of a stop.
@@ -377,6 +497,13 @@ class ControllerCore:
             self._dsigma = self._resume_accel / speed
         else:
             self._sigma = 1.0
+        # the drives start from the state the brake left them in (module doc, item 2), when
+        # the measurements resolve it (spread below a period's travel at path speed)
+        self._starting = self._innov2 <= (speed * self._dt0) ** 2
+        self._start_left = START_TAUS * self._tau_d
+        dv = self._brake * max(self._t - self._t_stop, 0.0)
+        self._drive_speeds = [math.copysign(max(abs(s) - dv, 0.0), s) for s in self._brake_speeds]
+        self._drive_angles = list(self._angles)
 
     def _idle(self, t: float) -> TickOutput:
         self._t_out = t
@@ -422,6 +549,10 @@ class ControllerCore:
         f, omega, sat = dfl_inverse(xi1, xi2, p3, p4, zeta, lim)
         v = zeta
         sat = sat or zeta >= self._zeta_max
+        # starting after a stop: the command leads the drives' lag (module doc, item 3)
+        lead = self._tau_d * f if self._starting else 0.0
+        if lead:
+            v = zeta + lead
 
         # kinematics.wheel_setpoints (exact rigid body, nearest equivalent angle), inlined:
         # the same operations in the same order, without the per-wheel calls and tuples
@@ -456,7 +587,9 @@ class ControllerCore:
             k = speed_max / s_max
             v, omega = v * k, omega * k
             speeds = [s * k for s in speeds]
-            self._zeta = max(v, self._zeta_min)  # compensator anti-windup
+            if lead:
+                lead *= k
+            self._zeta = max(v - lead if lead else v, self._zeta_min)  # compensator anti-windup
             sat = True
         # steering rate limit over the time since the last output (nominal period at first)
         elapsed = self._dt0 if self._t_out is None else max(t - self._t_out, 0.0)
@@ -481,7 +614,8 @@ class ControllerCore:
         self._angles = (angles[0], angles[1], angles[2], angles[3])
         self._speeds = (speeds[0], speeds[1], speeds[2], speeds[3])
         self._f = f
-        self._v_held, self._omega_held = v, omega
+        # the model's speed is zeta (scaled), not the lead command
+        self._v_held, self._omega_held = (v - lead if lead else v), omega
         return _tick_output(
             t,
             v,

@@ -89,6 +89,21 @@ class Prefilter:
             self._x = np.array([x, y])
             self._P = self._R.copy()
 
+    def shift(self, dx: float, dy: float) -> None:
+        """Move the position estimate by ``(dx, dy)`` (m), covariance kept.
+
+        A displacement the motion model missed (``ControllerCore``: the braking model's
+        timing after a stop), applied before the measurement update.
+        """
+        self.x += dx
+        self.y += dy
+        if self.model == "cv":
+            self._x[0] += dx
+            self._x[2] += dy
+        elif self.model != "none":
+            self._x[0] += dx
+            self._x[1] += dy
+
     def predict(self, dt: float, dx: float, dy: float) -> tuple[float, float]:
         """Time update over ``dt`` (s); ``(dx, dy)`` is the model displacement (m).
 
