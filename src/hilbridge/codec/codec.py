@@ -10,7 +10,10 @@ Every frame a node sends or receives goes through a :class:`Codec`:
   :class:`~hilbridge.codec.frames.Rejection` counted in :attr:`Codec.rejections` by reason.
 
 Each frame type has one :class:`_Kind`: how it is encoded and how its messages are decoded,
-looked up by the frame's type on encode and by the message on decode.
+looked up by the frame's type on encode and by the message on decode. The frames of every
+tick (position decode with its E2E check, the four wheel commands, the controller status)
+have fast paths with the generic path's bytes, frames and rejections
+(tests/codec/test_codec_fast_paths.py compares them over many frames, good and bad).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from hilbridge.codec.dbc import (
     default_dbc_path,
     finite,
 )
-from hilbridge.codec.e2e import DEFAULT_MAX_DELTA_COUNTER
+from hilbridge.codec.e2e import COUNTER_MODULO, DEFAULT_MAX_DELTA_COUNTER
 from hilbridge.codec.frames import (
     NODE_CONTROLLER,
     NODE_ROBOT,
@@ -55,6 +58,9 @@ DBC_NODES: dict[str, tuple[str, ...]] = {
     "controller": ("CONTROLLER",),
     "robot": ("LOC_SENSOR", "DU_FL", "DU_FR", "DU_RL", "DU_RR", "ROBOT"),
 }
+#: Which ControllerStatus signals (State, Error, P3Hat, P4Hat, Latency, Overruns) are
+#: integers: the layout the status fast path is written for.
+_STATUS_INTS = (True, False, False, False, False, True)
 #: Kernel filters work on ID blocks of this mask (0x100: commands, position, drive and
 #: controller statuses; 0x600: heartbeats; see the ID plan in docs/drives.md).
 ID_BLOCK_MASK = 0x700
@@ -128,6 +134,19 @@ class Codec(DbcCodec):
         for u in DriveUnit:
             spec = self._spec(WheelCommandFrame, u)
             self._wheels[int(u)] = (spec, spec.signals["Speed"], spec.signals["Angle"])
+        # the hot paths (see encode_wheel, _encode_controller_status, decode) read the E2E
+        # sender's and receiver's counters directly: same package, same dicts
+        self._tx_next = self._tx.counters
+        self._rx_last = self._rx.counters
+        self._position = self._spec(PositionFrame)
+        status = self._spec(ControllerStatusFrame)
+        self._status = status
+        self._status_signals = tuple(
+            status.signals[n] for n in ("State", "Error", "P3Hat", "P4Hat", "Latency", "Overruns")
+        )
+        # the status fast path writes State and Overruns as ints, the others as floats
+        is_int = tuple(sig.is_int for sig in self._status_signals)
+        self._status_fast = is_int == _STATUS_INTS and status.crc is None
 
         self.position_id = self._spec(PositionFrame).frame_id
         self.command_ids = {u: self._spec(WheelCommandFrame, u).frame_id for u in DriveUnit}
@@ -274,15 +293,26 @@ class Codec(DbcCodec):
                     angle = self._last_angle[spec.key]
                 speed, brake = 0.0, True
         self._last_angle[spec.key] = angle
+        # = self.pack(spec, data, counter), inlined: four per tick (test_codec_fast_paths.py)
+        fid = spec.frame_id
+        if counter is None:
+            c = self._tx_next.get(fid, 0)
+            self._tx_next[fid] = (c + 1) % COUNTER_MODULO
+        else:
+            c = self._tx.next(fid, counter)
         data = {
             "Enable": 1 if enable else 0,
             "Brake": 1 if brake else 0,
             "Speed": speed,
             "Angle": angle,
-            "Counter": 0,  # Counter and CRC: pack() sets them (listed: the dict is built once)
-            "CRC": 0,
+            "Counter": c,
+            "CRC": 0,  # profile 2: the CRC covers bytes 1.. and the data ID, not byte 0
         }
-        return self.pack(spec, data, counter), tuple(saturated) if saturated else ()
+        raw = spec.pack(data, strict=False)
+        payload = bytearray(raw)
+        payload[0] = spec.crc(raw)  # type: ignore[misc]  # protected: checked at load
+        msg = can.Message(arbitration_id=fid, data=payload, dlc=spec.length, is_extended_id=False)
+        return msg, tuple(saturated) if saturated else ()
 
     def _encode_wheel(self, frame: WheelCommandFrame, counter: int | None) -> Encoded:
         msg, saturated = self.encode_wheel(
@@ -322,15 +352,50 @@ class Codec(DbcCodec):
     def _encode_controller_status(
         self, frame: ControllerStatusFrame, counter: int | None
     ) -> Encoded:
+        state, error, p3, p4 = frame.state, frame.error, frame.p3_hat, frame.p4_hat
+        latency, overruns = frame.latency_ms, frame.overruns
+        spec = self._status
+        if self._status_fast and counter is None:
+            # every value in range (the usual case): encode_values' result, without its
+            # per-signal calls (one status per two ticks; test_codec_fast_paths.py)
+            s_state, s_error, s_p3, s_p4, s_latency, s_overruns = self._status_signals
+            try:  # (NaN compares False: non-finite values take the generic path)
+                usual = (
+                    s_state.lo <= state <= s_state.hi
+                    and s_error.lo <= error <= s_error.hi
+                    and s_p3.lo <= p3 <= s_p3.hi
+                    and s_p4.lo <= p4 <= s_p4.hi
+                    and s_latency.lo <= latency <= s_latency.hi
+                    and s_overruns.lo <= overruns <= s_overruns.hi
+                )
+            except TypeError:
+                usual = False
+            if usual:
+                data = {
+                    "State": int(round(state)),
+                    "Error": float(error),
+                    "P3Hat": float(p3),
+                    "P4Hat": float(p4),
+                    "Latency": float(latency),
+                    "Overruns": int(round(overruns)),
+                }
+                payload = spec.pack(data, strict=False)
+                msg = can.Message(
+                    arbitration_id=spec.frame_id,
+                    data=payload,
+                    dlc=spec.length,
+                    is_extended_id=False,
+                )
+                return Encoded(msg, ())
         values = {
-            "State": frame.state,
-            "Error": frame.error,
-            "P3Hat": frame.p3_hat,
-            "P4Hat": frame.p4_hat,
-            "Latency": frame.latency_ms,
-            "Overruns": frame.overruns,
+            "State": state,
+            "Error": error,
+            "P3Hat": p3,
+            "P4Hat": p4,
+            "Latency": latency,
+            "Overruns": overruns,
         }
-        return self.encode_values(self._spec(ControllerStatusFrame), values, counter=counter)
+        return self.encode_values(spec, values, counter=counter)
 
     def _encode_heartbeat(self, frame: HeartbeatFrame, counter: int | None) -> Encoded:
         try:
@@ -356,6 +421,13 @@ class Codec(DbcCodec):
         sequence of the previous stale frame (sender restart or long outage): then the receiver
         resynchronises and accepts it with ``lost = 0`` (the true loss is unknown).
         """
+        try:
+            if msg.arbitration_id == self.position_id:
+                position = self._decode_position_fast(msg)
+                if position is not None:
+                    return position
+        except Exception:  # noqa: BLE001 - nothing was changed: the generic path judges it
+            pass
         decoded = self.decode_values(msg)
         if isinstance(decoded, Rejection):
             return decoded
@@ -365,6 +437,63 @@ class Codec(DbcCodec):
         except Exception as exc:  # decode must never raise into a control loop
             return self.reject("malformed", spec.frame_id, f"{type(exc).__name__}: {exc}")
         return frame
+
+    def _decode_position_fast(self, msg: can.Message) -> PositionFrame | None:
+        """The position frame :meth:`decode` gives, for a frame it accepts with a counter step
+        of 1..``max_delta_counter``; None for anything else (the generic path judges it).
+
+        Every check of :meth:`decode_values`, in its order; nothing changes before all have
+        passed, so a None (or an exception) leaves the codec as it was. The sensor sends one
+        per tick (tests/codec/test_codec_fast_paths.py compares it with the generic path).
+        """
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or msg.is_extended_id:
+            return None
+        spec = self._position
+        data = bytes(msg.data)
+        if len(data) != spec.length or msg.dlc != spec.length:
+            return None
+        if spec.crc(data) != data[0]:  # type: ignore[misc]  # protected: checked at load
+            return None
+        fid = spec.frame_id
+        counter = data[1] & 0x0F
+        last = self._rx_last.get(fid)
+        if last is None:  # the first frame
+            return None
+        step = (counter - last) % COUNTER_MODULO
+        if not 0 < step <= self._rx.max_delta_counter:
+            return None
+        values = spec.unpack(data, decode_choices=False, scaling=True)
+        for name, lo, hi in spec.checks:
+            if not (lo <= values[name] <= hi):
+                return None
+        frame = _position_frame(
+            float(values["X"]), float(values["Y"]), int(values["Quality"]), counter, step - 1
+        )
+        self._rx.accept(fid, counter)
+        if step > 1:
+            self.skipped += 1
+            self.lost_frames += step - 1
+        return frame
+
+
+_new = object.__new__
+
+
+def _position_frame(x: float, y: float, quality: int, counter: int, lost: int) -> PositionFrame:
+    """``PositionFrame(x, y, quality, counter, lost)`` for the decode hot path.
+
+    A frozen dataclass's __init__ sets each field through ``object.__setattr__``; filling the
+    instance dict gives the same object (equal, hashed and printed alike) at a third of the
+    cost. PositionFrame has no ``__post_init__``: nothing is skipped.
+    """
+    f = _new(PositionFrame)
+    d = f.__dict__
+    d["x"] = x
+    d["y"] = y
+    d["quality"] = quality
+    d["counter"] = counter
+    d["lost"] = lost
+    return f
 
 
 def _decode_position(spec: MessageSpec, v: dict[str, Any], counter: int, lost: int) -> Frame:

@@ -102,6 +102,9 @@ class CounterSender:
 
     def __init__(self) -> None:
         self._next: dict[int, int] = {}
+        #: The next counter of each frame ID (read and advanced in place by the codec's
+        #: wheel-command fast path; cleared, never replaced, by :meth:`reset`).
+        self.counters = self._next
 
     def next(self, frame_id: int, counter: int | None = None) -> int:
         """The counter of the next frame of ``frame_id``: its own (advanced), or ``counter``.
@@ -152,6 +155,9 @@ class CounterReceiver:
         self.max_delta_counter = max_delta_counter
         self._last: dict[int, int] = {}
         self._pending: dict[int, int] = {}  # counter of the last "counter_stale" frame
+        #: The last accepted counter of each frame ID (read by the codec's position fast
+        #: path; cleared, never replaced, by :meth:`reset`).
+        self.counters = self._last
 
     def check(self, frame_id: int, counter: int) -> tuple[str | None, int]:
         """Judge the counter of a frame whose CRC is right; the receiver does not move yet.
