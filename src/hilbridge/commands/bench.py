@@ -26,9 +26,7 @@ def add_subparser(subparsers: Any) -> None:
         ),
     )
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
-    parser.add_argument(
-        "--samples", type=int, default=20_000, help="measured samples of each kind"
-    )
+    parser.add_argument("--samples", type=int, default=20_000, help="measured samples of each kind")
     parser.add_argument(
         "--warmup", type=int, default=2_000, help="discarded samples of each kind first"
     )
