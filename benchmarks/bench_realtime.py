@@ -83,13 +83,8 @@ def run_one(
 
     lockstep, _ = CASES[case]
     config = apply_overrides(load_config(None), **{"noise.kind": noise, "noise.seed": seed})
-    cfg = RunConfig(
-        controller=config.controller,
-        safety=config.safety,
-        drive=config.drive,
-        robot=config.robot,
-        noise=config.noise,
-        model_error=config.model_error,
+    cfg = RunConfig.from_config(
+        config,
         duration=duration,
         lockstep=lockstep,
         bus={"interface": "virtual", "channel": f"bench-rt-{os.getpid()}"},

@@ -125,13 +125,8 @@ def run(args: argparse.Namespace) -> int:
         if not (math.isfinite(start) and start >= 0 and math.isfinite(length) and length > 0):
             raise CommandError(f"--outage: want START >= 0 and DURATION > 0 s, got {args.outage!r}")
         outage = (start, length)
-    cfg = RunConfig(
-        controller=config.controller,
-        safety=config.safety,
-        drive=config.drive,
-        robot=config.robot,
-        noise=config.noise,
-        model_error=config.model_error,
+    cfg = RunConfig.from_config(
+        config,
         duration=duration,
         lockstep=mode == "lockstep",
         bus=bus,

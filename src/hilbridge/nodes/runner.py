@@ -15,7 +15,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
@@ -33,6 +33,9 @@ from hilbridge.nodes.endpoint import Listener
 from hilbridge.nodes.robot import RobotNode
 from hilbridge.timing import GcPauses, QuietGc
 from hilbridge.transport import describe, open_bus, resolve_bus_kwargs
+
+if TYPE_CHECKING:  # the type only: a run needs the node sections, not the loader
+    from hilbridge.config import Config
 
 __all__ = ["RunConfig", "RunResult", "reference_times", "run_in_process", "tracking_metrics"]
 
@@ -99,6 +102,19 @@ class RunConfig:
     lockstep_timeout: float | None = 60.0
     quiet_gc: bool = True
     outage: tuple[float, float] | None = None
+
+    @classmethod
+    def from_config(cls, config: Config, **run: Any) -> RunConfig:
+        """The run of a whole configuration (its node sections), with ``run``'s fields."""
+        return cls(
+            controller=config.controller,
+            safety=config.safety,
+            drive=config.drive,
+            robot=config.robot,
+            noise=config.noise,
+            model_error=config.model_error,
+            **run,
+        )
 
     def __post_init__(self) -> None:
         if self.outage is not None:

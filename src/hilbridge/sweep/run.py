@@ -187,13 +187,8 @@ def _run_hil(task: Task) -> dict[str, Any]:
 
     cfg = task.config
     run = run_in_process(
-        RunConfig(
-            controller=cfg.controller,
-            safety=cfg.safety,
-            drive=cfg.drive,
-            robot=cfg.robot,
-            noise=cfg.noise,
-            model_error=cfg.model_error,
+        RunConfig.from_config(
+            cfg,
             duration=task.duration,
             lockstep=True,
             # one channel per row: rows in one worker process never share a virtual bus
