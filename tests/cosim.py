@@ -144,7 +144,14 @@ def cosim_pair(
         )
         sim.controller = controller
         node = RobotNode(
-            r_bus, robot, clock=clock, sleep=sim.advance, record=True, rate_hz=params.rate_hz
+            r_bus,
+            robot,
+            clock=clock,
+            # the controller's frames carry simulated time only when it stamps them
+            rx_clock=clock if stamp_controller else None,
+            sleep=sim.advance,
+            record=True,
+            rate_hz=params.rate_hz,
         )
         yield node, controller, clock, sim
     finally:

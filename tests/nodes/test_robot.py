@@ -8,8 +8,10 @@ from collections.abc import Callable
 
 import can
 
-from hilbridge.codec import Codec
+from hilbridge.codec import Codec, DriveUnit, WheelCommandFrame
 from hilbridge.nodes.robot import RobotNode
+from hilbridge.timing import ManualClock
+from hilbridge.transport import open_bus
 
 
 def test_robot_infinite_duration_runs_until_stop(make_bus: Callable[[], can.BusABC]) -> None:
@@ -21,3 +23,80 @@ def test_robot_infinite_duration_runs_until_stop(make_bus: Callable[[], can.BusA
             stop.set()
 
     assert robot.run(stop, duration=math.inf, on_period=on_period)["periods"] == 3
+
+
+class _StalledRobotBus(can.BusABC):
+    """The robot's bus on a simulated clock: a receive that waits lets simulated time pass."""
+
+    def __init__(self, inner: can.BusABC, clock: ManualClock) -> None:
+        super().__init__(channel="stall")
+        self.inner = inner
+        self.clock = clock
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        # (BusABC.recv would count the timeout in wall time)
+        msg = self.inner.recv(0.0)
+        if msg is None and timeout:
+            self.clock.advance(timeout)
+            msg = self.inner.recv(0.0)
+        return msg
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.recv(timeout), False
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_commands_queued_over_a_robot_stall_do_not_restart_the_drives(channel: str) -> None:
+    """A dead controller's last commands, drained after a stall, are not taken as fresh.
+
+    The robot (real time, simulated clock) stalls 0.5 s right after the controller sent its
+    last commands (they wait in the robot's queue; the drive watchdog is 30 ms). The drives
+    must stop and stay stopped until a controller sends fresh commands again, which they
+    then follow. (The board's SIGKILL run showed 0.93 m/s a second after the kill.)
+    """
+    clock = ManualClock(100.0)
+    inner = open_bus(interface="virtual", channel=channel)
+    c_bus = open_bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    r_bus = _StalledRobotBus(inner, clock)
+    try:
+        robot = RobotNode(r_bus, clock=clock, rx_clock=clock, sleep=clock.advance, record=True)
+        sender = Codec()
+        k_stall, stall, t_back = 50, 0.5, 1.2
+        t_stalled: list[float] = []
+
+        def send_commands() -> None:
+            for unit in DriveUnit:
+                msg = sender.encode(WheelCommandFrame(unit, 1.0, 0.0)).message
+                msg.timestamp = clock.t  # received now
+                c_bus.send(msg)
+
+        def on_period(node: RobotNode) -> None:
+            if node.k < k_stall or node.t >= t_back:
+                send_commands()
+            elif node.k == k_stall:
+                send_commands()  # the controller's last commands before it dies ...
+                clock.advance(stall)  # ... wait in the queue while the robot is stalled
+                t_stalled.append(node.t + stall)
+
+        robot.run(duration=2.0, on_period=on_period)
+    finally:
+        r_bus.shutdown()
+        c_bus.shutdown()
+    samples = list(robot.samples)
+    before = [s for s in samples if s.t < k_stall * robot.period - 1e-9]
+    between = [s for s in samples if t_stalled[0] < s.t < t_back - 1e-9]
+    after = [s for s in samples if s.t > t_back + 0.3]
+    assert before and between and after
+    assert min(before[-1].speeds) > 0.9  # the drives were running
+    assert all(s.speeds == (0.0, 0.0, 0.0, 0.0) for s in between), [
+        (s.t, s.speeds) for s in between if any(s.speeds)
+    ]
+    assert all(all(s.watchdog) for s in between)
+    assert robot.commands_stale == 4 and robot.summary()["commands_stale"] == 4
+    assert min(after[-1].speeds) > 0.9  # fresh commands are followed again

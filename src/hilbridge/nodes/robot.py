@@ -8,7 +8,10 @@ simulator's), :class:`hilbridge.core.noise.MeasurementNoise` for the sensor. Sim
 the controller counts):
 
 1. integrate ``[t_{k-1}, t_k]`` in ``substeps`` fine steps; each received command is applied
-   from the first fine step at or after its (simulated) arrival time;
+   from the first fine step at or after its (simulated) arrival time. In real time a command
+   is as old as its receive timestamp says: one that waited in the queue while the robot
+   stalled is dropped if the drive's watchdog would have timed it out meanwhile (the
+   controller that sent it may be dead by now);
 2. publish position ``k`` (true pose at ``t_k`` + noise; the codec quantises it);
 3. publish drive statuses (every ``HilTickDivider`` periods) and a heartbeat (every 0.1 s);
 4. collect commands until the next period: in real time until the next absolute deadline;
@@ -153,6 +156,12 @@ class RobotNode:
     clock : callable
         Monotonic clock (s) of the real-time schedule (deadlines, command arrival times);
         lockstep waits always use the wall clock.
+    rx_clock : callable or None
+        The clock of the bus's receive timestamps (``can.Message.timestamp``): the wall
+        clock (:func:`time.time`) for SocketCAN and python-can's virtual bus, the simulated
+        clock where the sender stamps simulated time. In real time a command's age is
+        ``rx_clock() - timestamp`` when it is handled. None: a command is as old as the
+        period it is handled in says (a simulated ``clock`` over a wall-stamped bus).
     quiet_gc : hilbridge.timing.QuietGc, optional
         Garbage collection kept out of the loop: its quiet point is called in real time once
         a period's four commands have arrived (the owner of the process starts and stops it).
@@ -188,6 +197,7 @@ class RobotNode:
         t_ss: float = 10.0,
         wait_for_controller: float = 0.0,
         clock: Callable[[], float] = time.monotonic,
+        rx_clock: Callable[[], float] | None = time.time,
         rx_filters: bool | None = None,
         drives: DrivesConfig | None = None,
         model_error: ModelError | None = None,
@@ -232,6 +242,8 @@ class RobotNode:
             HistoryView(self.history, _sample_from_row) if self.history is not None else ()
         )
         self.clock = clock
+        self.rx_clock = rx_clock
+        self._rx_stamp = 0.0  # receive timestamp of the message being handled (0: none)
         self.sleep = sleep
         self.quiet_gc = quiet_gc
         self.reference = reference
@@ -248,6 +260,9 @@ class RobotNode:
         self.k = 0
         self.commands_rx = 0
         self.commands_invalid = 0
+        #: real time: commands dropped as older than their drive's watchdog timeout when
+        #: handled (received before a stall of the robot)
+        self.commands_stale = 0
         self.lockstep_timeouts = 0
         self.sensor_missed = 0  # real time: deadlines the sensor could not keep
         #: why :meth:`run` ended ("duration" or "stop"); None while running
@@ -293,8 +308,11 @@ class RobotNode:
         for j in range(n):
             t = t0 + j * h
             while i < len(pending) and pending[i][0] <= t + 0.5 * h:
-                _, _, cmd = pending[i]
-                self._apply(t, cmd)
+                t_rx, _, cmd = pending[i]
+                if t_rx < t0:  # received before this period began: it waited in the queue
+                    self._apply_late(t0, t_rx, cmd)
+                else:
+                    self._apply(t, cmd)
                 i += 1
             advance(t, h)
         for _, _, cmd in pending[i:]:
@@ -307,6 +325,20 @@ class RobotNode:
         )
         if not ok:
             self.commands_invalid += 1
+
+    def _apply_late(self, t: float, t_rx: float, cmd: WheelCommandFrame) -> None:
+        """A command received at ``t_rx`` and handled at ``t`` (s, simulated; ``t_rx < t``).
+
+        The drive got it at ``t_rx``: its watchdog counts from then, and it would have
+        timed it out by ``t`` if it is older than the timeout (then it is dropped, counted
+        in ``commands_stale``: a stalled robot must not take a dead controller's last
+        commands as fresh).
+        """
+        drive = self.drives[int(cmd.unit)]
+        if t - t_rx > drive.timeout + 1e-9:
+            self.commands_stale += 1
+            return
+        self._apply(t_rx, cmd)
 
     # ------------------------------------------------------------------ sensor + status
     def _publish(self) -> None:
@@ -370,19 +402,34 @@ class RobotNode:
             self._hb_alive = (self._hb_alive + 1) % 256
             self.endpoint.send(HeartbeatFrame(NODE_ROBOT, 0, self._hb_alive))
 
-    def _sim_now(self) -> float:
-        """Simulated time of 'now' for a command arriving during the current period."""
+    def _sim_now(self, age: float = 0.0) -> float:
+        """Simulated receive time of a command handled now, received ``age`` s ago.
+
+        A command handled during the period it arrived in is stamped with the time it is
+        handled (within the period); one that arrived before the period began (it waited
+        in the queue while the robot stalled) with its arrival, before the period.
+        """
         if self.lockstep or self._wall0 is None:
             return self.t
         elapsed = self.clock() - self._wall0 - self.t
+        if age > 0.0 and age > elapsed:
+            return self.t + elapsed - age
         return self.t + min(max(elapsed, 0.0), self.period)
 
+    def _rx_age(self) -> float:
+        """How long ago (s) the message being handled was received (0: not known)."""
+        rx_clock, stamp = self.rx_clock, self._rx_stamp
+        if rx_clock is None or stamp <= 0.0 or self.lockstep or self._wall0 is None:
+            return 0.0
+        return rx_clock() - stamp
+
     def _recv(self, timeout: float) -> object:
-        if self.twin is None:
-            item = self.endpoint.recv(timeout)
+        msg = self.endpoint.recv_message(timeout)
+        if msg is None:
+            item: object = None
         else:
-            msg = self.endpoint.recv_message(timeout)
-            item = None if msg is None else self._dispatch(msg)
+            self._rx_stamp = msg.timestamp
+            item = self.codec.decode(msg) if self.twin is None else self._dispatch(msg)
         if self.endpoint.down:
             # interface down: do not spin; the drive watchdogs stop the wheels meanwhile
             time.sleep(min(timeout, 0.01))
@@ -394,20 +441,22 @@ class RobotNode:
         if twin is None or msg.arbitration_id not in self._twin_ids:
             return self.codec.decode(msg)
         self.drive_frames += 1
+        age = self._rx_age()
         now = self._sim_now() + self._twin_wait
+        t_rx = now if age <= 0.0 else self._sim_now(age) + self._twin_wait
         twin.handle(msg, now)
         for unit in twin.take_setpoints():
             speed, angle, enable = twin.setpoint(unit)
             cmd = WheelCommandFrame(_UNITS[unit], speed, angle, enable)
             self.commands_rx += 1
-            self._pending.append((now, len(self._pending), cmd))
+            self._pending.append((t_rx, len(self._pending), cmd))
             self._answered.add(unit)
         return None
 
     def _handle(self, item: object) -> None:
         if isinstance(item, WheelCommandFrame):
             self.commands_rx += 1
-            self._pending.append((self._sim_now(), len(self._pending), item))
+            self._pending.append((self._sim_now(self._rx_age()), len(self._pending), item))
             self._answered.add(int(item.unit))
         elif isinstance(item, HeartbeatFrame) and item.node == NODE_CONTROLLER:
             self.controller_seen = True
@@ -615,6 +664,7 @@ class RobotNode:
             "periods": self.k,
             "commands_rx": self.commands_rx,
             "commands_invalid": self.commands_invalid,
+            "commands_stale": self.commands_stale,
             "watchdog_trips": self.watchdog_trips,
             "watchdog_active": [d.watchdog for d in self.drives],
             "lockstep_timeouts": self.lockstep_timeouts,
