@@ -268,6 +268,7 @@ def main() -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--bench-samples", type=int, default=2000)
     p.add_argument("--rt-duration", type=float, default=30.0)
+    p.add_argument("--demo-duration", type=float, default=20.0)
     p.add_argument("--ids", required=True, help="DriveStatus FL,FR,RL,RR and heartbeat IDs")
     args = p.parse_args()
     global DRIVE_STATUS, HEARTBEAT_CONTROLLER
@@ -309,6 +310,7 @@ def main() -> int:
         if args.part == "full":
             res["bench"] = bench(args.bench_samples)
             res["rt_run"] = rt_run(args.rt_duration)
+            res["demo_20hz"] = demo_pair(args.demo_duration)
         res["ok"] = True
         return 0
     except Exception as exc:  # recorded for the host, which reports it
@@ -356,6 +358,59 @@ def rt_run(duration: float) -> dict[str, Any]:
     ctl.send_signal(signal.SIGTERM)
     c_out, _ = ctl.communicate(timeout=120)
     return {"controller": json.loads(c_out), "robot": json.loads(robot)}
+
+
+def demo_pair(duration: float) -> dict[str, Any]:
+    """``hilbridge demo`` at 20 Hz on vcan0 in real time, then the same case in lockstep.
+
+    Each run's JSON, with the process's wall time and peak RSS (``wait4``). A failure is
+    recorded, not raised: the rest of the board's figures stand without it.
+    """
+    out: dict[str, Any] = {"duration": duration}
+    try:
+        for mode in ("realtime", "lockstep"):
+            cmd = [
+                HILBRIDGE,
+                "demo",
+                f"--{mode}",
+                "--json",
+                "--no-plot",
+                "-q",
+                "--duration",
+                f"{duration:g}",
+                "--set",
+                "controller.rate_hz=20",
+                "--out",
+                f"/tmp/demo-20hz-{mode}",
+                *["-i", "socketcan", "-c", "vcan0"],
+            ]
+            log(" ".join(cmd))
+            t = time.monotonic()
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+            assert proc.stdout is not None
+            text = proc.stdout.read()
+            proc.stdout.close()
+            _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak RSS
+            took = time.monotonic() - t
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            if proc.returncode != 0:
+                raise RuntimeError(f"`{' '.join(cmd)}` exited {proc.returncode}:\n{text}")
+            run = json.loads(text)
+            run["process_s"] = took
+            # what the process spent outside the run itself: start-up, set-up, log, exit
+            run["outside_run_s"] = took - float(run["wall_s"])
+            run["maxrss_kb"] = usage.ru_maxrss
+            out[mode] = run
+            log(
+                f"demo {mode}: rms_ss {run['rms_ss']:.4g} m, safe stops {run['safe_stops']}, "
+                f"process {took:.1f} s (run {run['wall_s']:.1f} s), RSS {usage.ru_maxrss} kB"
+            )
+        out["rms_ss_ratio"] = out["realtime"]["rms_ss"] / out["lockstep"]["rms_ss"]
+        log(f"demo at 20 Hz: rms_ss real time / lockstep = {out['rms_ss_ratio']:.3f}")
+    except Exception as exc:  # noqa: BLE001 - recorded for the host, which reports it
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        log(f"demo at 20 Hz FAILED: {out['error']}")
+    return out
 
 
 if __name__ == "__main__":

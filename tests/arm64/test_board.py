@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -466,4 +467,29 @@ def test_realtime_run_at_20_hz_on_the_board(board: Board) -> None:
         f"period, overruns {c['overruns']}/{c['ticks']}; sensor lateness p50 "
         f"{r.get('deadline_p50_ms', float('nan')):.2f} ms p99 "
         f"{r.get('deadline_p99_ms', float('nan')):.2f} ms, missed {r['sensor_missed']}/{n}"
+    )
+
+
+@pytest.mark.arm64
+def test_demo_at_20_hz_real_time_against_lockstep_on_the_board(board: Board) -> None:
+    """``hilbridge demo`` at 20 Hz on the board, real time and lockstep: the ratio of one run."""
+    assert board.res.get("ok"), board.fail_message()
+    d = board.res["demo_20hz"]
+    assert "error" not in d, d["error"]
+    rt, ls = d["realtime"], d["lockstep"]
+    for run in (rt, ls):
+        assert run["safe_stops"] == 0 and run["rejected"] == 0, run
+        assert run["controller_state"] == "TRACKING", run
+        assert math.isfinite(run["rms_ss"]) and run["rms_ss"] > 0, run
+    assert (rt["mode"], ls["mode"]) == ("realtime", "lockstep")
+    ratio = rt["rms_ss"] / ls["rms_ss"]
+    assert ratio == pytest.approx(d["rms_ss_ratio"])
+    print(
+        f"hilbridge demo at 20 Hz on emulated arm64 ({d['duration']:g} s, vcan0): rms_ss real "
+        f"time {rt['rms_ss'] * 1e3:.2f} mm / lockstep {ls['rms_ss'] * 1e3:.2f} mm = {ratio:.3f}; "
+        f"real time: tick p50 {rt['latency_p50_ms']:.1f} ms p99 {rt['latency_p99_ms']:.1f} ms, "
+        f"overruns {rt['overruns']}, watchdog trips {rt['watchdog_trips']}, lost frames "
+        f"{rt['lost_frames']}; process outside the run (start-up, set-up, exit) "
+        f"{rt['outside_run_s']:.1f} s real time / {ls['outside_run_s']:.1f} s lockstep; peak RSS "
+        f"{rt['maxrss_kb'] / 1024:.1f} / {ls['maxrss_kb'] / 1024:.1f} MiB"
     )
