@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
 
 import can
@@ -100,3 +101,40 @@ def test_commands_queued_over_a_robot_stall_do_not_restart_the_drives(channel: s
     assert all(all(s.watchdog) for s in between)
     assert robot.commands_stale == 4 and robot.summary()["commands_stale"] == 4
     assert min(after[-1].speeds) > 0.9  # fresh commands are followed again
+
+
+def test_stale_commands_on_the_wall_clock_of_the_bus(make_bus: Callable[[], can.BusABC]) -> None:
+    """The same stall on the wall clock: the virtual bus stamps ``time.time()``, as SocketCAN.
+
+    The robot's schedule runs on ``time.monotonic`` (its default clock), the commands' age
+    on the bus's clock (the default ``rx_clock``): the two bases must not be mixed up.
+    """
+    robot = RobotNode(make_bus(), record=True)
+    c_bus = make_bus()
+    sender = Codec()
+    k_stall, stall, t_back = 30, 0.4, 0.8
+    t_stalled: list[float] = []
+
+    def send_commands() -> None:
+        for unit in DriveUnit:
+            c_bus.send(sender.encode(WheelCommandFrame(unit, 1.0, 0.0)).message)
+
+    def on_period(node: RobotNode) -> None:
+        # (">=": on a loaded machine the robot may miss the deadline of any one frame)
+        if not t_stalled and node.k >= k_stall:
+            send_commands()
+            time.sleep(stall)  # the robot process stalls with the commands in its queue
+            t_stalled.append(node.t + stall)
+        elif not t_stalled or node.t >= t_back:
+            send_commands()
+
+    robot.run(duration=1.3, on_period=on_period)
+    samples = list(robot.samples)
+    between = [s for s in samples if t_stalled[0] + 0.05 < s.t < t_back - 1e-9]
+    after = [s for s in samples if s.t > t_back + 0.3]
+    assert between and after
+    assert all(s.speeds == (0.0, 0.0, 0.0, 0.0) for s in between), [
+        (s.t, s.speeds) for s in between if any(s.speeds)
+    ]
+    assert robot.commands_stale >= 4
+    assert min(after[-1].speeds) > 0.9
