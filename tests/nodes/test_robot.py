@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 
 import can
+import pytest
 
 from hilbridge.codec import Codec, DriveUnit, WheelCommandFrame
 from hilbridge.nodes.robot import RobotNode
@@ -138,3 +139,36 @@ def test_stale_commands_on_the_wall_clock_of_the_bus(make_bus: Callable[[], can.
     ]
     assert robot.commands_stale >= 4
     assert min(after[-1].speeds) > 0.9
+
+
+def test_a_command_delayed_less_than_the_watchdog_counts_from_its_arrival(channel: str) -> None:
+    """Queued over a short stall (15 ms, watchdog 30 ms): applied, its age from arrival."""
+    clock = ManualClock(100.0)
+    r_bus = _StalledRobotBus(open_bus(interface="virtual", channel=channel), clock)
+    c_bus = open_bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    try:
+        robot = RobotNode(r_bus, clock=clock, rx_clock=clock, sleep=clock.advance, record=True)
+        sender = Codec()
+        k_last = 40
+
+        def on_period(node: RobotNode) -> None:
+            if node.k <= k_last:
+                for unit in DriveUnit:
+                    msg = sender.encode(WheelCommandFrame(unit, 1.0, 0.0)).message
+                    msg.timestamp = clock.t
+                    c_bus.send(msg)
+            if node.k == k_last:
+                clock.advance(0.015)  # the robot stalls; then no command comes any more
+
+        robot.run(duration=0.6, on_period=on_period)
+    finally:
+        r_bus.shutdown()
+        c_bus.shutdown()
+    assert robot.commands_stale == 0
+    t_rx = k_last * robot.period  # the last commands' arrival (simulated)
+    for drive in robot.drives:
+        assert drive.last_command == pytest.approx(t_rx, abs=1e-9)
+        assert drive.trips == 1 and drive.watchdog
+    tripped = [s.t for s in robot.samples if all(s.watchdog)]
+    # the watchdog (3 periods) counts from the arrival, not from the late handling
+    assert tripped[0] == pytest.approx(t_rx + 4 * robot.period, abs=1e-9)
