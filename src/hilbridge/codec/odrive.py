@@ -9,14 +9,17 @@ checked-in file is its output for the default node IDs 0x10..0x17 (a test keeps 
 
 from __future__ import annotations
 
+import math
 import os
+import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import can
 
-from hilbridge.codec.dbc import DbcCodec
+from hilbridge.codec.dbc import DbcCodec, MessageSpec, SignalSpec
 from hilbridge.codec.frames import Rejection
 
 __all__ = [
@@ -32,6 +35,7 @@ __all__ = [
     "ODRIVE_ERROR_WATCHDOG_TIMER_EXPIRED",
     "OdriveCodec",
     "OdriveFrame",
+    "SetpointEncoder",
     "dbc_text",
     "default_odrive_dbc_path",
 ]
@@ -250,6 +254,31 @@ class OdriveCodec(DbcCodec):
         values = {name: signals.get(name, 0.0) for name in spec.signals}
         return self.encode_values(spec, values).message
 
+    def setpoint_encoder(self, node_id: int, command: str, signal: str) -> SetpointEncoder | None:
+        """A struct-packing twin of ``encode(node_id, command, **{signal: value})``.
+
+        The message's layout is read from the DBC once, here; the encoder then packs one
+        value per call (the controller sends eight set-points per tick). None when the
+        layout is not one struct can pack (see :class:`SetpointEncoder`): then use
+        :meth:`encode`.
+
+        Raises
+        ------
+        CodecError
+            The DBC has no such message (as :meth:`encode`).
+        KeyError
+            The message has no such signal.
+        """
+        spec = self.spec(f"Node{node_id}_{command}")
+        if signal not in spec.signals:
+            raise KeyError(f"{spec.name} has no signal {signal!r}")
+        layout = _struct_layout(spec, signal)
+        if layout is None:
+            return None
+        fmt, offset = layout
+        template = bytes(self.encode(node_id, command).data)  # the other signals at 0
+        return SetpointEncoder(self, node_id, command, spec, signal, fmt, offset, template)
+
     def decode(self, msg: can.Message) -> OdriveFrame | None:
         """The frame of ``msg``, or None (not ours; or wrong length, remote: counted)."""
         if msg.arbitration_id not in self.specs or msg.is_extended_id:
@@ -259,3 +288,118 @@ class OdriveCodec(DbcCodec):
             return None
         spec, values, _, _ = decoded
         return OdriveFrame(spec.key, spec.kind, {k: float(v) for k, v in values.items()})
+
+
+# struct format codes of little-endian, byte-aligned signals: (float, length) -> code
+_CODES = {
+    (True, 32, True): "f",
+    (True, 64, True): "d",
+    (False, 8, True): "b",
+    (False, 16, True): "h",
+    (False, 32, True): "i",
+    (False, 64, True): "q",
+    (False, 8, False): "B",
+    (False, 16, False): "H",
+    (False, 32, False): "I",
+    (False, 64, False): "Q",
+}
+
+
+def _struct_layout(spec: MessageSpec, name: str) -> tuple[str, int] | None:
+    """``(struct format, byte offset)`` of signal ``name``, or None if struct cannot pack it
+    alone: E2E protected, multiplexed, big-endian, not byte-aligned, a scaled integer (its
+    raw value needs cantools' rounding), or bits shared with another signal."""
+    db_msg: Any = spec.db_msg
+    if spec.crc is not None or db_msg.is_multiplexed():
+        return None
+    sig = next(s for s in db_msg.signals if s.name == name)
+    if sig.byte_order != "little_endian" or sig.start % 8:
+        return None
+    scale, offset = float(sig.conversion.scale), float(sig.conversion.offset)
+    if not sig.is_float and not (scale == 1 and offset == 0):
+        return None
+    code = _CODES.get((bool(sig.is_float), sig.length, bool(sig.is_signed or sig.is_float)))
+    if code is None or sig.start + sig.length > 8 * spec.length:
+        return None
+    # every value in the DBC range must fit the packed type (struct raises, cantools would not)
+    rng = spec.signals[name]
+    if sig.is_float:
+        top = 3.4028234663852886e38 if sig.length == 32 else math.inf
+        if not -top <= rng.lo <= rng.hi <= top:
+            return None
+    else:
+        bits = sig.length - 1 if sig.is_signed else sig.length
+        low = -(2**bits) if sig.is_signed else 0
+        if not low <= rng.lo <= rng.hi <= 2**bits - 1:
+            return None
+    for other in db_msg.signals:
+        if other is sig:
+            continue
+        if other.byte_order != "little_endian":
+            return None  # its bits are not a plain range: do not guess
+        if other.start < sig.start + sig.length and sig.start < other.start + other.length:
+            return None
+    return "<" + code, sig.start // 8
+
+
+class SetpointEncoder:
+    """One signal of one CANSimple message packed with ``struct`` from the DBC's layout.
+
+    ``encoder(value)`` is the message ``codec.encode(node_id, command, **{signal: value})``
+    gives, byte for byte, built from a template (the message with every signal at 0, encoded
+    once by the generic path) and the value packed in place. A value that
+    :meth:`SignalSpec.saturate` would change (out of the DBC range, non-finite, not a
+    number) goes through :meth:`OdriveCodec.encode` itself, so the rules stay the codec's.
+    tests/codec/test_odrive_fast_paths.py compares both paths over many values.
+    """
+
+    __slots__ = (
+        "codec",
+        "node_id",
+        "command",
+        "signal",
+        "frame_id",
+        "length",
+        "_sig",
+        "_int",
+        "_pack_into",
+        "_offset",
+        "_template",
+    )
+
+    def __init__(
+        self,
+        codec: OdriveCodec,
+        node_id: int,
+        command: str,
+        spec: MessageSpec,
+        signal: str,
+        fmt: str,
+        offset: int,
+        template: bytes,
+    ) -> None:
+        self.codec = codec
+        self.node_id = node_id
+        self.command = command
+        self.signal = signal
+        self.frame_id = spec.frame_id
+        self.length = spec.length
+        self._sig: SignalSpec = spec.signals[signal]
+        self._int = self._sig.is_int
+        self._pack_into = struct.Struct(fmt).pack_into
+        self._offset = offset
+        self._template = template
+
+    def __call__(self, value: float) -> can.Message:
+        sig = self._sig
+        try:  # (NaN compares False: non-finite values take the generic path)
+            usual = sig.lo <= value <= sig.hi
+        except TypeError:
+            usual = False
+        if not usual:
+            return self.codec.encode(self.node_id, self.command, **{self.signal: value})
+        data = bytearray(self._template)
+        self._pack_into(data, self._offset, int(round(value)) if self._int else float(value))
+        return can.Message(
+            arbitration_id=self.frame_id, data=data, dlc=self.length, is_extended_id=False
+        )

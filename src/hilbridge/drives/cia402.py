@@ -50,6 +50,7 @@ from typing import Any
 
 import can
 import canopen
+from canopen.objectdictionary.datatypes import INTEGER_TYPES as _INTEGER_TYPES
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from hilbridge.core.drive import DriveUnitModel
@@ -132,6 +133,92 @@ class _JobError(Exception):
     pass
 
 
+_TARGET = {"traction": "Target velocity", "steering": "Target position"}
+_PDO_LOGGERS = (logging.getLogger("canopen.variable"), logging.getLogger("canopen.pdo.base"))
+
+
+def _canopen_debug() -> bool:
+    """canopen logs each PDO variable write at DEBUG: then its own path writes (and logs)."""
+    variable, pdo = _PDO_LOGGERS
+    return variable.isEnabledFor(logging.DEBUG) or pdo.isEnabledFor(logging.DEBUG)
+
+
+class _RpdoLayout:
+    """Where RPDO1's controlword and target sit in the PDO's bytes, read off its mapping.
+
+    ``struct`` packs both at ``offset`` when the map holds them byte-aligned and next to
+    each other, at their object's own size and integer type; else it is None and every
+    write takes canopen's path. :meth:`pack_into`: the values canopen would pack without a
+    warning (the object's LowLimit/HighLimit) or an error (the type's range); anything else
+    takes canopen's path too, so its warning or error stays what it was. ``map``/``count``:
+    the map the layout was read off (a remap builds a new one).
+    """
+
+    __slots__ = ("map", "count", "struct", "offset", "cw_first", "cw_lim", "t_lim")
+
+    def __init__(self) -> None:
+        self.map: Any = None
+        self.count = -1
+        self.struct: struct.Struct | None = None
+        self.offset = 0
+        self.cw_first = True
+        self.cw_lim = self.t_lim = (0, -1)
+
+    @classmethod
+    def of(cls, pdo: Any, target: str) -> _RpdoLayout:
+        lay = cls()
+        lay.map, lay.count = pdo.map, len(pdo.map)
+        try:  # the variables pdo[name] finds: canopen's own lookup
+            cw, t = pdo["Controlword"], pdo[target]
+        except KeyError:
+            return lay
+        parts = []
+        for var in (cw, t):
+            od = var.od
+            fmt = od.STRUCT_TYPES.get(od.data_type)
+            if (
+                od.data_type not in _INTEGER_TYPES
+                or not isinstance(fmt, struct.Struct)
+                or var.offset is None
+                or var.offset % 8
+                or var.length != 8 * fmt.size
+            ):
+                return lay
+            code = fmt.format.lstrip("<")
+            bits = 8 * fmt.size
+            lo, hi = (
+                (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if code.islower() else (0, 2**bits - 1)
+            )
+            if od.min is not None:
+                lo = max(lo, math.ceil(od.min))
+            if od.max is not None:
+                hi = min(hi, math.floor(od.max))
+            parts.append((var.offset, var.length, code, (lo, hi)))
+        (cw_off, cw_len, cw_code, lay.cw_lim), (t_off, t_len, t_code, lay.t_lim) = parts
+        if t_off == cw_off + cw_len:  # controlword, then target (the mapping _map_pdos writes)
+            lay.struct, lay.offset = struct.Struct(f"<{cw_code}{t_code}"), cw_off // 8
+        elif cw_off == t_off + t_len:
+            lay.struct, lay.offset = struct.Struct(f"<{t_code}{cw_code}"), t_off // 8
+            lay.cw_first = False
+        return lay
+
+    def pack_into(self, data: bytearray, cw: int, target: float) -> bool:
+        """Controlword and ``int(target)`` into ``data`` as canopen would put them; False
+        (nothing written) for what canopen must judge: no layout, a value it would warn
+        about or refuse, a buffer shorter than the map."""
+        if self.struct is None:
+            return False
+        (cw_lo, cw_hi), (t_lo, t_hi) = self.cw_lim, self.t_lim
+        try:
+            t = int(target)
+            if not (cw_lo <= cw <= cw_hi and t_lo <= t <= t_hi):
+                return False
+            self.struct.pack_into(data, self.offset, *((cw, t) if self.cw_first else (t, cw)))
+        except (TypeError, ValueError, OverflowError, struct.error):
+            return False
+        return True
+
+
 @dataclass
 class _Axis:
     unit: str
@@ -148,6 +235,8 @@ class _Axis:
     actual: float = math.nan  # raw
     last_target: float = math.nan
     job: Future[None] | None = None
+    rpdo: Any = None  # node.rpdo[1]
+    layout: _RpdoLayout | None = None  # RPDO1's byte layout, from the map it was read off
     events: list[tuple[str, Any]] = field(default_factory=list)
 
 
@@ -170,6 +259,7 @@ class Cia402Drives(Drives):
             homing = kind == "steering" and config.homing_method != 0
             st = Startup(name, replace_homing(config, homing))
             ax = _Axis(unit, kind, a, name, node, st)
+            ax.rpdo = node.rpdo[1]
             node.nmt.add_heartbeat_callback(self._on_heartbeat_cb(ax))
             node.emcy.add_callback(self._on_emcy_cb(ax))
             node.tpdo.read(from_od=True)
@@ -187,6 +277,8 @@ class Cia402Drives(Drives):
             )
         )
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cia402-sdo")
+        #: the RPDOs' struct fast path (False: canopen's PDO variables, e.g. to compare costs)
+        self.fast_setpoints = True
         self._last_hb_sent = -math.inf
         self._last_sync = -math.inf
         self._sync_due = False  # cyclic: RPDOs sent that wait for a SYNC
@@ -314,12 +406,27 @@ class Cia402Drives(Drives):
         return int(ax.actual)
 
     def _send_rpdo(self, ax: _Axis, cw: int, target: float) -> None:
-        rpdo = ax.node.rpdo[1]
-        rpdo["Controlword"].raw = cw
-        var = "Target velocity" if ax.kind == "traction" else "Target position"
-        rpdo[var].raw = int(target)
-        rpdo.transmit()
+        rpdo = ax.rpdo
+        if self.fast_setpoints and not _canopen_debug():
+            lay = ax.layout
+            if lay is None or lay.map is not rpdo.map or lay.count != len(rpdo.map):
+                lay = ax.layout = _RpdoLayout.of(rpdo, _TARGET[ax.kind])  # mapped anew
+            # = _send_rpdo_generic, the bytes packed at once from the mapping's layout: up
+            # to 12 RPDOs per tick (tests/drives/test_cia402_fast.py)
+            if lay.pack_into(rpdo.data, cw, target):
+                rpdo.update()
+                rpdo.transmit()  # the same endpoint: canopen's network.send_message
+                self._sync_due = self._sync_due or self.config.cyclic
+                return
+        self._send_rpdo_generic(rpdo, ax.kind, cw, target)
         self._sync_due = self._sync_due or self.config.cyclic
+
+    @staticmethod
+    def _send_rpdo_generic(rpdo: Any, kind: str, cw: int, target: float) -> None:
+        """canopen's PDO variables (``raw``: encode, range warning, bytes into the map)."""
+        rpdo["Controlword"].raw = cw
+        rpdo[_TARGET[kind]].raw = int(target)
+        rpdo.transmit()
 
     def _mode(self, ax: _Axis) -> int:
         if ax.kind == "traction":

@@ -34,6 +34,7 @@ from hilbridge.codec.odrive import (
     ODRIVE_ERROR_DRV_FAULT,
     ODRIVE_ERROR_WATCHDOG_TIMER_EXPIRED,
     OdriveCodec,
+    SetpointEncoder,
 )
 from hilbridge.core.drive import DriveUnitModel
 from hilbridge.drives.base import AxisFeedback, Drives, DriveTwin, Send, Traffic, _axis_name
@@ -41,6 +42,9 @@ from hilbridge.drives.config import UNITS, AxisConfig, DrivesConfig
 from hilbridge.idplan import IdUse, odrive_ids
 
 __all__ = ["OdriveDrives", "OdriveTwin"]
+
+#: the set-point message and signal of each axis kind
+_SETPOINT = {"traction": ("Set_Input_Vel", "Input_Vel"), "steering": ("Set_Input_Pos", "Input_Pos")}
 
 
 @dataclass
@@ -58,6 +62,8 @@ class _Axis:
     value: float = math.nan  # wheel units
     seen_hb: bool = False
     last_sent: float = -math.inf  # the last frame to this axis (it feeds the axis watchdog)
+    # Set_Input_Vel / Set_Input_Pos packed with struct (codec.setpoint_encoder); None: encode
+    setpoint: SetpointEncoder | None = None
 
 
 class OdriveDrives(Drives):
@@ -70,6 +76,11 @@ class OdriveDrives(Drives):
         self.axes = [_Axis(u, k, a, _axis_name(u, k, a.node_id)) for u, k, a in config.axes()]
         self._by_node = {a.cfg.node_id: a for a in self.axes}
         self.codec = OdriveCodec(self._by_node)
+        #: the set-points' struct fast path (False: cantools encode, e.g. to compare costs)
+        self.fast_setpoints = True
+        for a in self.axes:
+            command, signal = _SETPOINT[a.kind]
+            a.setpoint = self.codec.setpoint_encoder(a.cfg.node_id, command, signal)
         self._stopped = False
         # before the first command: zero speed, steering held where it is (no surprise move)
         self._setpoints: list[tuple[float, float]] = [(0.0, math.nan)] * 4
@@ -171,11 +182,20 @@ class OdriveDrives(Drives):
         speed, angle = (0.0, math.nan) if self._stopped else self._setpoints[unit]
         s = a.cfg.scaling
         if a.kind == "traction":
-            self._send(a, "Set_Input_Vel", Input_Vel=s.speed_to_raw(speed).raw)
+            raw = s.speed_to_raw(speed).raw
         else:
             target = angle if math.isfinite(angle) else a.value
-            if math.isfinite(target):
-                self._send(a, "Set_Input_Pos", Input_Pos=s.angle_to_raw(target).raw)
+            if not math.isfinite(target):
+                return
+            raw = s.angle_to_raw(target).raw
+        encode = a.setpoint
+        if encode is not None and self.fast_setpoints:
+            # = _send(a, command, **{signal: raw}), eight per tick (test_odrive_fast.py)
+            a.last_sent = self._now
+            self.send(encode(raw))
+        else:
+            command, signal = _SETPOINT[a.kind]
+            self._send(a, command, **{signal: raw})
 
     def quick_stop(self, now: float) -> None:
         """Zero velocity along the VEL_RAMP ramp; steering held; kept until :meth:`recover`."""
