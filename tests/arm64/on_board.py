@@ -288,6 +288,11 @@ def main() -> int:
         blocks = guide_blocks(Path("docs/deploy.md"))
         for name in ("offline-pip", "install", "can-up", "config", "bench-config", "units"):
             run_step(blocks, name, res["steps"])
+        save(args.out, res)
+        if args.part == "full":
+            # on the idle vcan0, before the bench rig's units use it
+            res["demo_20hz"] = demo_pair(args.demo_duration)
+            save(args.out, res)
         dump = Candump(out_dir / "candump.log")
         res["t_start"] = time.time()
         res["mono_offset"] = mono_offset()
@@ -297,11 +302,17 @@ def main() -> int:
         res["ready"]["facts"] = process_facts(pid)
         log(f"controller up: {res['ready']['controller']}")
         wait_for("drives moving", lambda: dump.moving_since(res["t_start"]))
-        res["ready"]["facts_tracking"] = process_facts(pid)
+        # (the current process: on a loaded host the emulated board can be slow enough for
+        # systemd's watchdog to restart the controller meanwhile; NRestarts tells)
+        now = show(CONTROLLER)
+        res["ready"]["facts_tracking"] = process_facts(int(now["MainPID"]))
+        res["ready"]["restarts_before_tracking"] = int(now["NRestarts"])
+        save(args.out, res)
         if args.part == "full":
             # systemd's exposure figure on the board, for the unit as installed and running
             res["security"] = sh(f"systemd-analyze security --no-pager {CONTROLLER}", check=False)
             systemd_checks(blocks, dump, res)
+            save(args.out, res)
         res["mono_offset_end"] = mono_offset()
         sh(f"systemctl stop {ROBOT} {CONTROLLER}")
         dump.close()
@@ -309,8 +320,8 @@ def main() -> int:
         res["journal"] = journal([CONTROLLER, ROBOT], res["t_start"] - 5)
         if args.part == "full":
             res["bench"] = bench(args.bench_samples)
+            save(args.out, res)
             res["rt_run"] = rt_run(args.rt_duration)
-            res["demo_20hz"] = demo_pair(args.demo_duration)
         res["ok"] = True
         return 0
     except Exception as exc:  # recorded for the host, which reports it
@@ -322,8 +333,13 @@ def main() -> int:
     finally:
         if dump is not None:
             dump.close()
-        res["log"] = LOG
-        args.out.write_text(json.dumps(res, indent=1, default=str))
+        save(args.out, res)
+
+
+def save(path: Path, res: dict[str, Any]) -> None:
+    """Write the results so far (a run stopped part-way still leaves what it measured)."""
+    res["log"] = LOG
+    path.write_text(json.dumps(res, indent=1, default=str))
 
 
 def bench(samples: int) -> dict[str, Any]:

@@ -301,7 +301,8 @@ def _check_ready(board: Board) -> None:
     rss_mib = res["ready"]["facts_tracking"]["rss_kb"] / 1024
     print(
         f"Type=notify READY {(ready - started) / 1e6:.1f} s after the controller's exec "
-        f"(emulated arm64); RSS while tracking {rss_mib:.1f} MiB"
+        f"(emulated arm64); RSS while tracking {rss_mib:.1f} MiB; systemd watchdog restarts "
+        f"before the drives moved: {res['ready'].get('restarts_before_tracking')}"
     )
 
 
