@@ -120,13 +120,14 @@ def test_euler_predict_and_correct_one_sample() -> None:
     assert pred == pytest.approx((px + dx, py + dy))
 
 
-def test_literal_form_as_printed() -> None:
+@pytest.mark.parametrize("zeta", [1.0, 1.6])
+def test_literal_form_as_printed(zeta: float) -> None:
     """(14) as printed: p3 from p_x, p4_hat = -p4_bar + l p_y, no l' term (always Euler)."""
     obs = RobustObserver(ObserverParams(form="literal", p3_0=0.2, p4_0=0.7))
     t0, px, py = 0.3, 0.5, 1.5
     obs.reset(t0, px, py)
     p3_bar, p4_bar = 0.2 - gain(t0) * px, gain(t0) * py - 0.7
-    zeta, omega, dt = 1.0, -0.4, 0.01
+    omega, dt = -0.4, 0.01  # zeta 1.6: l zeta told from l / zeta
     obs.predict(zeta, omega, dt)
     p3_bar += dt * (omega * 0.7 - gain(t0) * zeta * 0.2)
     p4_bar += dt * (-omega * 0.2 - gain(t0) * zeta * 0.7)
@@ -204,3 +205,127 @@ def test_turn_rotates_the_estimate() -> None:
     obs.turn(0.1)  # heading + 0.1 rad: (sin, cos) of beta + 0.1
     beta = math.atan2(0.6, 0.8) + 0.1
     assert (obs.p3, obs.p4) == pytest.approx((math.sin(beta), math.cos(beta)), rel=1e-12)
+
+
+@pytest.mark.parametrize("th", [0.5e-4, 0.99e-4, -0.99e-4])
+def test_arc_displacement_series_to_the_last_bits(th: float) -> None:
+    """The series branch (|omega dt| < 1e-4) alone: heading along x, so dx = zeta sin(th)/w
+    and dy = zeta (1 - cos th)/w = zeta 2 sin^2(th/2)/w, each to 1e-13 (the series' error
+    is th^4/360 relative, ~3e-19; a wrong coefficient of its th^2 term is >= 1e-11)."""
+    zeta, dt = 1.7, 0.05
+    omega = th / dt
+    th = omega * dt  # as arc_displacement forms it
+    dx, dy, p3, p4 = arc_displacement(0.0, 1.0, zeta, omega, dt)
+    assert dx == pytest.approx(zeta * math.sin(th) / omega, rel=1e-13)
+    assert dy == pytest.approx(zeta * 2.0 * math.sin(0.5 * th) ** 2 / omega, rel=1e-13)
+    assert (p3, p4) == (math.sin(th), math.cos(th))
+
+
+def _euler_after_one_sample(form: str) -> tuple[RobustObserver, float, float]:
+    params = (
+        ObserverParams(form="literal", p3_0=0.2, p4_0=0.7)
+        if form == "literal"
+        else ObserverParams(discretisation="euler", p3_0=0.1, p4_0=0.9)
+    )
+    obs = RobustObserver(params)
+    obs.reset(0.3, 0.7, -1.9)
+    obs.predict(1.5, 0.4, 0.01)
+    x, y = 0.72, -1.88
+    obs.correct(x, y)
+    return obs, x, y
+
+
+@pytest.mark.parametrize("form", ["euler", "literal"])
+def test_turn_and_restart_gain_keep_p_hat_in_the_euler_forms(form: str) -> None:
+    """The Euler forms store p_bar = p_hat - l p: after turn() or restart_gain() (l back to
+    l_o) a correction at the same sample's position must give back that very p_hat."""
+    obs, x, y = _euler_after_one_sample(form)
+    before = (obs.p3, obs.p4)
+    obs.turn(0.1)
+    c, s = math.cos(0.1), math.sin(0.1)
+    turned = (before[0] * c + before[1] * s, before[1] * c - before[0] * s)
+    assert (obs.p3, obs.p4) == pytest.approx(turned, rel=1e-15)
+    assert obs.correct(x, y) == pytest.approx(turned, rel=1e-12)
+    obs.restart_gain()
+    assert obs.correct(x, y) == pytest.approx(turned, rel=1e-12)
+
+
+def test_restart_gain_starts_the_schedule_again_at_the_current_sample() -> None:
+    """(15) with t counted from the restart: l = l_o at once, l_o - l_a decaying after."""
+    obs = RobustObserver(ObserverParams())
+    obs.reset(0.3, 0.7, -1.9)
+    obs.predict(1.5, 0.4, 0.01)
+    obs.correct(0.72, -1.88)  # the sample at t = 0.31
+    assert obs.gain(0.31) == pytest.approx(gain(0.31), rel=1e-15)
+    obs.restart_gain()
+    for tau in (0.0, 0.01, 0.5):
+        assert obs.gain(0.31 + tau) == pytest.approx(gain(tau), rel=1e-12)
+        assert obs.gain_dot(0.31 + tau) == pytest.approx(l_dot(tau), rel=1e-12)
+    assert obs.gain(0.0) == pytest.approx(L_O)  # before the restart: as at the restart
+
+
+def test_exact_correct_after_restart_uses_the_restarted_gain() -> None:
+    obs = RobustObserver(ObserverParams())
+    obs.reset(0.3, 0.7, -1.9)
+    obs.predict(1.5, 0.4, 0.01)
+    obs.correct(0.72, -1.88)
+    obs.restart_gain()
+    obs.predict(1.5, 0.4, 0.01)
+    p3, p4 = obs.p3, obs.p4
+    x, y = obs.predicted_position
+    k = gain(0.01)  # one sample after the restart at t = 0.31
+    got = obs.correct(x + 0.003, y - 0.002)
+    assert got == pytest.approx((p3 + k * -0.002, p4 + k * 0.003), rel=1e-12)
+
+
+def test_euler_predict_after_restart_uses_the_restarted_l_dot() -> None:
+    """Euler's -l' p term: l'(t) counts from the restart (erratum 2)."""
+    obs, x, y = _euler_after_one_sample("euler")
+    obs.restart_gain()
+    p3, p4 = obs.p3, obs.p4
+    p3_bar, p4_bar = p3 - L_O * y, p4 - L_O * x  # l = l_o at the restart
+    zeta, omega, dt = 1.5, 0.4, 0.01
+    obs.predict(zeta, omega, dt)
+    p3_bar += dt * (omega * p4 - L_O * zeta * p3 - l_dot(0.0) * y)
+    p4_bar += dt * (-omega * p3 - L_O * zeta * p4 - l_dot(0.0) * x)
+    got = obs.correct(x + 0.01, y - 0.02)
+    k = gain(dt)
+    assert got == pytest.approx((p3_bar + k * (y - 0.02), p4_bar + k * (x + 0.01)), rel=1e-12)
+
+
+def test_sub_steps_add_up_in_both_axes() -> None:
+    """As test_sub_steps_of_one_interval_add_up, heading off both axes and turning: the y
+    displacements add up as the x ones do."""
+    params = ObserverParams(p3_0=0.6, p4_0=0.8)
+    whole, halves = RobustObserver(params), RobustObserver(params)
+    for obs in (whole, halves):
+        obs.reset(0.0, 1.0, 2.0)
+    dx, dy = whole.predict(1.5, 0.5, 0.02)
+    a = halves.predict(1.5, 0.5, 0.01)
+    b = halves.predict(1.5, 0.5, 0.01)
+    assert dy > 0.01 and (a[1] + b[1]) == pytest.approx(dy, rel=1e-12)
+    assert halves.predicted_position == pytest.approx((1.0 + dx, 2.0 + dy), rel=1e-12)
+
+
+@pytest.mark.parametrize("form", ["exact", "euler", "literal"])
+def test_a_new_observer_is_one_reset_at_the_origin_at_zero(form: str) -> None:
+    """Before any reset: t = 0, position (0, 0), the initial estimates, and (Euler forms)
+    p_bar consistent with them, so the same samples give the same estimates. (The Euler
+    forms started with p_bar = 0, i.e. p_hat = 0 at the first correction whatever p3_0.)"""
+    params = (
+        ObserverParams(form="literal", p3_0=0.2, p4_0=0.7)
+        if form == "literal"
+        else ObserverParams(discretisation=form, p3_0=0.6, p4_0=0.8)
+    )
+    new, reset = RobustObserver(params), RobustObserver(params)
+    reset.p3 = reset.p4 = 5.0
+    reset.reset(0.0, 0.0, 0.0)
+    assert (new.p3, new.p4) == (params.p3_0, params.p4_0)
+    assert new.predicted_position == (0.0, 0.0)
+    assert new.gain(0.0) == pytest.approx(L_O)
+    for obs in (new, reset):
+        obs.predict(1.5, 0.4, 0.01)
+    assert new.predicted_position == reset.predicted_position
+    assert new.correct(0.016, 0.009) == reset.correct(0.016, 0.009)
+    assert new.coast() == reset.coast()
+    assert new.predict(1.0, 0.0, 0.01) == reset.predict(1.0, 0.0, 0.01)

@@ -102,21 +102,23 @@ class RobustObserver:
         self.params = params
         self._literal = params.form == "literal"
         self._euler = self._literal or params.discretisation == "euler"
-        self.p3 = params.p3_0
-        self.p4 = params.p4_0
-        self._p3_bar = 0.0
-        self._p4_bar = 0.0
-        self._px = 0.0  # position at the last sample (m)
-        self._py = 0.0
-        self._px_pred = 0.0  # predicted position at the current sample (m)
-        self._py_pred = 0.0
-        self._open = False  # predicted since the last correction (sub-steps add up)
-        self._t = 0.0
-        self._t_gain = 0.0  # time origin of the gain schedule (15)
         # gain (15) constants, looked up once per tick otherwise
         self._l_span = params.l_o - params.l_a
         self._neg_l_n = -params.l_n
         self._l_a = params.l_a
+        # the state, all set by reset(): a new observer is one reset at t = 0 at the origin
+        self.p3: float  # estimates p3_hat, p4_hat
+        self.p4: float
+        self._p3_bar: float  # Euler forms: p_hat = p_bar + l p
+        self._p4_bar: float
+        self._px: float  # position at the last sample (m)
+        self._py: float
+        self._px_pred: float  # predicted position at the current sample (m)
+        self._py_pred: float
+        self._open: bool  # predicted since the last correction (sub-steps add up)
+        self._t: float
+        self._t_gain: float  # time origin of the gain schedule (15)
+        self.reset(0.0, 0.0, 0.0)
 
     def gain(self, t: float) -> float:
         """Observer gain ``l(t) = (l_o - l_a) exp(-l_n t) + l_a`` (15).
