@@ -457,6 +457,7 @@ class Startup:
                 return StartupOutput(start_job=True)
             if not self._sent:
                 self._sent = True
+                self._entered = now  # boot_timeout counts from the reset (a retry's too)
                 return StartupOutput(nmt=NMT_RESET_COMMUNICATION)
             if self._timed_out(now, p.boot_timeout):
                 return self._retry_or_fail(now, f"no boot-up within {p.boot_timeout:g} s")
