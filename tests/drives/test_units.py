@@ -129,3 +129,77 @@ def test_any_input_gives_a_finite_raw_in_range(s: AxisScaling, x: float) -> None
         # within the software limits, up to the rounding to whole counts
         slack = 0.5 / abs(s.position_factor) if s.position_is_int else 1e-9
         assert s.angle_min - slack <= s.raw_to_angle(a.raw) <= s.angle_max + slack
+
+
+def test_bad_scaling_messages() -> None:
+    for kwargs, text in [
+        ({"gear_ratio": 0}, "scaling.gear_ratio: must be a positive finite number, got 0"),
+        ({"offset": math.inf}, "scaling.offset: must be a finite number, got inf"),
+        ({"wheel_radius": "0.1"}, "scaling.wheel_radius: must be a number, got '0.1'"),
+    ]:
+        with pytest.raises(ParameterError) as info:
+            AxisScaling(**kwargs)  # type: ignore[arg-type]
+        assert str(info.value) == text
+
+
+_F32 = 3.4028234663852886e38  # float32's largest finite value
+
+
+@pytest.mark.parametrize(
+    ("unit", "offset", "raw", "saturated"),
+    [
+        # the integer range's own limits are sent as they are; beyond them, saturated
+        ("counts", -(2.0**31), -(2.0**31), False),
+        ("counts", 2.0**31 - 1, 2.0**31 - 1, False),
+        ("counts", -(2.0**31) - 1, -(2.0**31), True),
+        ("counts", 2.0**31, 2.0**31 - 1, True),
+        ("counts", 1000.4, 1000.0, False),  # whole counts
+        # float32 turns: its largest finite value is sent; beyond it, saturated
+        ("rev", _F32, _F32, False),
+        ("rev", -_F32, -_F32, False),
+        ("rev", 3.5e38, _F32, True),
+        ("rev", -3.5e38, -_F32, True),
+    ],
+)
+def test_raw_range_limits_are_inclusive(
+    unit: str, offset: float, raw: float, saturated: bool
+) -> None:
+    """Straight ahead maps to the offset itself: the raw range's edges, exactly."""
+    s = AxisScaling(position_unit=unit, offset=offset)  # type: ignore[arg-type]
+    m = s.angle_to_raw(0.0)
+    assert (m.raw, m.saturated) == (raw, saturated)
+    # a non-finite angle maps to the same safe raw value, reported
+    bad = s.angle_to_raw(math.nan)
+    assert (bad.raw, bad.saturated) == (raw, True)
+
+
+def test_integer_saturation_is_reported_on_both_sides() -> None:
+    huge = AxisScaling(counts_per_rev=1e9, speed_unit="counts/s", wheel_radius=0.01)
+    for v, raw in ((1e6, 2**31 - 1), (-1e6, -(2**31))):
+        m = huge.speed_to_raw(v)
+        assert (m.raw, m.saturated) == (raw, True)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "text"),
+    [
+        ({"wheel_radius": 0.0}, "scaling.wheel_radius: must be a positive finite number, got 0.0"),
+        ({"counts_per_rev": 0}, "scaling.counts_per_rev: must be a positive finite number, got 0"),
+        ({"angle_min": math.nan}, "scaling.angle_min: must be a finite number, got nan"),
+        ({"angle_max": -math.inf}, "scaling.angle_max: must be a finite number, got -inf"),
+        ({"direction": 2}, "scaling.direction: must be 1 or -1, got 2"),
+        (
+            {"speed_unit": "m/s"},
+            "scaling.speed_unit: must be auto, rpm, counts/s or rev/s, got 'm/s'",
+        ),
+        ({"position_unit": "deg"}, "scaling.position_unit: must be auto, counts or rev, got 'deg'"),
+        (
+            {"angle_min": 0.5, "angle_max": -0.5},
+            "scaling.angle_max: must be > angle_min (0.5), got -0.5",
+        ),
+    ],
+)
+def test_each_field_is_checked_with_its_message(kwargs: dict[str, object], text: str) -> None:
+    with pytest.raises(ParameterError) as info:
+        AxisScaling(**kwargs)  # type: ignore[arg-type]
+    assert str(info.value) == text
