@@ -23,7 +23,8 @@ killable mutants of the same line.)
 ``--unresolved`` runs only the module's mutants that no earlier run killed (survivors, not
 covered, not run yet): after adding tests, the kills of the last run stand (more tests cannot
 un-kill a mutant; mutmut itself resets the verdicts of a function whose code or whose tests
-changed).
+changed). If the module's source changed since its last run, mutant numbers may have shifted:
+then the whole module runs.
 
 "Before" scores (issue 16's closing note: the tests of an older commit against the current
 code): a copy of the current tree with ``tests/`` from that commit (mechanical renames only,
@@ -145,9 +146,28 @@ def unresolved(module: str) -> list[str]:
     )
 
 
+def source_changed(module: str) -> bool:
+    """True if a source file of ``module`` changed after its mutants' last results.
+
+    mutmut then generates the mutants anew and renumbers those of a changed function: the
+    names of the last run no longer name the same mutants (or miss new ones).
+    """
+    base = ROOT / "src" / Path(*module.split("."))
+    files = [base.with_suffix(".py")] if base.with_suffix(".py").exists() else []
+    files += sorted(base.rglob("*.py")) if base.is_dir() else []
+    for src in files:
+        meta = MUTANTS / src.relative_to(ROOT).with_name(src.name + ".meta")
+        if not meta.exists() or src.stat().st_mtime > meta.stat().st_mtime:
+            return True
+    return False
+
+
 def run(module: str, max_children: int, only_unresolved: bool = False) -> tuple[float, int]:
     """``mutmut run "<module>.*"`` (or the unresolved mutants by name); wall time (s), status."""
     cmd = [str(Path(sys.executable).with_name("mutmut")), "run"]
+    if only_unresolved and source_changed(module):
+        print(f"{module}: source changed since its last run: all its mutants", flush=True)
+        only_unresolved = False
     names = unresolved(module) if only_unresolved else [f"{module}.*"]
     if not names:
         return 0.0, 0
