@@ -2,10 +2,12 @@
 
 In the style of python-can's backends (``can.interfaces.BACKENDS``: a name -> (module, class)
 table, imported on first use): the controller codes against :class:`Drives`, never a
-protocol; the virtual robot against :class:`DriveTwin`. Frames go in and out through the
-node's one endpoint: a backend is given ``send`` (a callable taking a ``can.Message``) and is
-fed every received message whose ID is in :meth:`Drives.receive_ids` by :meth:`Drives.handle`.
-Nothing here opens a bus or starts a thread that reads one.
+protocol; the virtual robot against :class:`DriveTwin`. The protocols: ``dbc`` (our own
+``WheelCmd`` / ``DriveStatus`` frames, :mod:`hilbridge.drives.dbc`), ``cia402`` and
+``odrive``. Frames go in and out through the node's one endpoint: a backend is given
+``send`` (a callable taking a ``can.Message``; :meth:`Drives.for_node` also gives it the
+node's codec) and is fed every received message whose ID is in :meth:`Drives.receive_ids`
+by :meth:`Drives.handle`. Nothing here opens a bus or starts a thread that reads one.
 """
 
 from __future__ import annotations
@@ -13,15 +15,19 @@ from __future__ import annotations
 import importlib
 import math
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import can
 
 from hilbridge.core.drive import DriveUnitModel
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.idplan import IdUse
+
+if TYPE_CHECKING:
+    from hilbridge.codec import Codec
 
 __all__ = [
     "BACKENDS",
@@ -33,6 +39,7 @@ __all__ = [
     "Send",
     "Traffic",
     "drives_class",
+    "open_drives",
     "twin_class",
 ]
 
@@ -95,12 +102,34 @@ class Drives(ABC):
 
     #: registry name
     name: ClassVar[str] = ""
+    #: The axes must be brought up before they follow set-points (and are not ready until
+    #: then): the controller waits for :attr:`ready` before it tracks, and a re-run leaves
+    #: the recorded start-up frames out. False: ready from the start (``dbc``).
+    startup: ClassVar[bool] = True
+    #: Longest wait (s) between two calls of :meth:`tick` (start-up steps, heartbeats,
+    #: timeouts); ``math.inf``: :meth:`tick` has nothing to do and the node does not call it.
+    service_interval: ClassVar[float] = 0.005
 
     def __init__(self, config: DrivesConfig, send: Send) -> None:
         self.config = config
         self.send = send
         self._faults: list[DriveFault] = []
         self.fault_log: list[DriveFault] = []
+
+    @classmethod
+    def for_node(
+        cls,
+        config: DrivesConfig,
+        send: Send,
+        codec: Codec,
+        saturated: Counter[str] | None = None,
+    ) -> Drives:
+        """The backend of a node whose endpoint sends with ``send`` and decodes with ``codec``.
+
+        ``saturated``: the node's count of saturated signals. A protocol of its own needs
+        only ``send``; ``dbc`` sends the node's own DBC frames with the node's codec.
+        """
+        return cls(config, send)
 
     # -- what the node asks -------------------------------------------------------------
     @abstractmethod
@@ -116,8 +145,14 @@ class Drives(ABC):
         """Periodic work at ``now`` (s): start-up steps, heartbeats, timeouts."""
 
     @abstractmethod
-    def command(self, now: float, wheels: Sequence[tuple[float, float]]) -> None:
-        """Set-points of the four wheels ``(speed m/s, angle rad)``, FL first."""
+    def command(
+        self, now: float, wheels: Sequence[tuple[float, float]], brake: bool = False
+    ) -> None:
+        """Set-points of the four wheels ``(speed m/s, angle rad)``, FL first.
+
+        ``brake``: the controller is stopping (its stop action); a protocol with a brake
+        flag sets it (``dbc``), the others follow the (ramped) zero speed they are sent.
+        """
 
     @abstractmethod
     def quick_stop(self, now: float) -> None:
@@ -167,6 +202,10 @@ class Drives(ABC):
     def faults_pending(self) -> bool:
         """Faults wait for :meth:`poll_faults` (the node acts on them at once)."""
         return bool(self._faults)
+
+    def observe(self, frame: object) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """A frame of the node's own DBC that the node does not act on itself (decoded by
+        the node's codec; ``dbc``: the ``DriveStatus`` frames)."""
 
     def poll_faults(self) -> list[DriveFault]:
         """Faults since the last call, oldest first."""
@@ -237,12 +276,15 @@ class DriveTwin(ABC):
         return [m.speed for m in self.models]
 
 
-#: registry: name -> (module, Drives class, DriveTwin class), imported on first use
+#: registry: name -> (module, Drives class, DriveTwin class), imported on first use; the
+#: ``dbc`` twin is the virtual robot's own handling of our frames ("": no DriveTwin class)
 BACKENDS: dict[str, tuple[str, str, str]] = {
+    "dbc": ("hilbridge.drives.dbc", "DbcDrives", ""),
     "cia402": ("hilbridge.drives.cia402", "Cia402Drives", "Cia402Twin"),
     "odrive": ("hilbridge.drives.odrive", "OdriveDrives", "OdriveTwin"),
 }
-TWINS = BACKENDS
+#: the protocols with an emulated twin class
+TWINS = {name: entry for name, entry in BACKENDS.items() if entry[2]}
 
 
 def _load(name: str, which: int) -> type:
@@ -263,8 +305,26 @@ def drives_class(name: str) -> type[Drives]:
 
 
 def twin_class(name: str) -> type[DriveTwin]:
-    """The :class:`DriveTwin` registered as ``name``."""
+    """The :class:`DriveTwin` registered as ``name``.
+
+    Raises
+    ------
+    ValueError
+        ``name`` is not registered, or has no twin class (``dbc``: the virtual robot
+        answers our frames itself).
+    """
+    if name in BACKENDS and not BACKENDS[name][2]:
+        raise ValueError(
+            f"drives: protocol {name!r} has no DriveTwin (the robot node's own frames)"
+        )
     return _load(name, 2)
+
+
+def open_drives(
+    config: DrivesConfig, send: Send, codec: Codec, saturated: Counter[str] | None = None
+) -> Drives:
+    """The backend of ``config.protocol`` for a node (:meth:`Drives.for_node`)."""
+    return drives_class(config.protocol).for_node(config, send, codec, saturated)
 
 
 def finite(x: float) -> float:

@@ -511,7 +511,9 @@ class Cia402Drives(Drives):
         ax.node.tpdo[1].event_timer = 0 if cyclic else self.config.drive_heartbeat_ms
 
     # -- set-points --------------------------------------------------------------------
-    def command(self, now: float, wheels: Sequence[tuple[float, float]]) -> None:
+    def command(
+        self, now: float, wheels: Sequence[tuple[float, float]], brake: bool = False
+    ) -> None:
         self._now = now
         for i in range(len(UNITS)):
             speed, angle = wheels[i]

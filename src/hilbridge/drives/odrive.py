@@ -170,7 +170,9 @@ class OdriveDrives(Drives):
             ):
                 self._fail(now, a, "heartbeat", f"none for {(now - a.last_hb) * 1e3:.0f} ms")
 
-    def command(self, now: float, wheels: Sequence[tuple[float, float]]) -> None:
+    def command(
+        self, now: float, wheels: Sequence[tuple[float, float]], brake: bool = False
+    ) -> None:
         self._now = now
         self._setpoints = list(wheels)
         for i in range(len(UNITS)):

@@ -1,0 +1,122 @@
+"""The ``dbc`` backend: our own frames as one protocol of the registry, beside cia402/odrive.
+
+The backend sends the same bytes as the codec's generic path, with the node's counters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import can
+import pytest
+
+from hilbridge.codec import (
+    Codec,
+    DriveStatusFrame,
+    DriveUnit,
+    Rejection,
+    WheelCommandFrame,
+)
+from hilbridge.drives.base import BACKENDS, Drives, drives_class, open_drives, twin_class
+from hilbridge.drives.config import PROTOCOLS, DrivesConfig
+from hilbridge.drives.dbc import DbcDrives
+
+
+def test_registry_lists_the_three_protocols_of_the_config() -> None:
+    assert sorted(BACKENDS) == ["cia402", "dbc", "odrive"]
+    assert sorted(PROTOCOLS) == sorted(BACKENDS)  # what [drives] accepts is what exists
+    for name in PROTOCOLS:
+        cls = drives_class(name)
+        assert issubclass(cls, Drives) and cls.name == name
+    assert drives_class("dbc") is DbcDrives
+    assert twin_class("cia402").name == "cia402" and twin_class("odrive").name == "odrive"
+
+
+def test_unknown_protocol_names_the_known_ones() -> None:
+    with pytest.raises(ValueError) as info:
+        drives_class("canopen")
+    assert str(info.value) == "drives: unknown protocol 'canopen' (known: cia402, dbc, odrive)"
+    with pytest.raises(ValueError, match="known: cia402, dbc, odrive"):
+        twin_class("canopen")
+    with pytest.raises(ValueError, match="'dbc' has no DriveTwin"):
+        twin_class("dbc")
+
+
+def _command_ids(codec: Codec) -> set[int]:
+    return set(codec.command_ids.values())
+
+
+def test_dbc_command_sends_the_generic_paths_bytes_and_counts_saturation() -> None:
+    codec, reference = Codec(), Codec()  # the same E2E counter sequence on both
+    sent: list[can.Message] = []
+    saturated: Counter[str] = Counter()
+    drives = open_drives(DrivesConfig(), sent.append, codec, saturated)
+    assert isinstance(drives, DbcDrives) and drives.codec is codec
+    cases = [
+        [(0.5, 0.1), (-0.25, -0.2), (1.0, 0.0), (0.0, 1.5)],
+        [(9.0, 0.0), (-9.0, 2.0), (0.001, -2.0), (5.0, 1.6)],  # out of range: saturated
+        [(0.0, 0.3), (0.0, -0.3), (0.0, 0.7), (0.0, -0.7)],
+    ]
+    want_sat: Counter[str] = Counter()
+    for i, wheels in enumerate(cases * 7):  # past the counter's wrap (16)
+        brake = i % 3 == 2
+        drives.command(float(i), wheels, brake)
+        for unit, (speed, angle) in enumerate(wheels):
+            enc = reference.encode(WheelCommandFrame(DriveUnit(unit), speed, angle, True, brake))
+            got = sent[4 * i + unit]
+            assert got.arbitration_id == enc.message.arbitration_id
+            assert bytes(got.data) == bytes(enc.message.data), (i, unit)
+            want_sat.update(enc.saturated)
+    assert len(sent) == 4 * len(cases) * 7
+    assert saturated == want_sat and saturated  # the out-of-range case saturates
+    # the robot's codec accepts every one (CRC, counter) with the set-points and brake
+    robot = Codec()
+    frames = [robot.decode(m) for m in sent[:8]]
+    assert all(isinstance(f, WheelCommandFrame) for f in frames), frames
+    assert [f.speed for f in frames[:4]] == pytest.approx([0.5, -0.25, 1.0, 0.0])  # type: ignore[union-attr]
+
+
+def test_dbc_quick_stop_zero_speed_brake_steering_held() -> None:
+    sent: list[can.Message] = []
+    drives = DbcDrives(DrivesConfig(), sent.append)
+    drives.command(0.0, [(1.0, 0.1), (1.0, -0.2), (1.0, 0.3), (1.0, -0.4)])
+    sent.clear()
+    drives.quick_stop(0.01)
+    robot = Codec()
+    robot.reset_counters()
+    frames = [robot.decode(m) for m in sent]
+    assert not any(isinstance(f, Rejection) for f in frames)
+    assert [(f.speed, f.brake) for f in frames] == [(0.0, True)] * 4  # type: ignore[union-attr]
+    assert [f.angle for f in frames] == pytest.approx([0.1, -0.2, 0.3, -0.4])  # type: ignore[union-attr]
+
+
+def test_dbc_backend_has_no_startup_and_names_its_frames() -> None:
+    codec = Codec()
+    drives = DbcDrives(DrivesConfig(), lambda msg: None, codec)
+    assert drives.ready and not drives.startup and drives.service_interval == math.inf
+    assert drives.receive_ids() == frozenset()  # DriveStatus: the node's codec decodes them
+    ids = drives.setpoint_ids()
+    assert {fid: w for fid, (w, _) in ids.items()} == {
+        fid: int(u) for u, fid in codec.command_ids.items()
+    }
+    assert sorted(name for _, name in ids.values()) == [
+        f"WheelCmd_{u}" for u in ["FL", "FR", "RL", "RR"]
+    ]
+    assert drives.sent_ids() == frozenset(codec.command_ids.values())
+    uses = {u.can_id: u.user for u in drives.id_uses()}
+    assert set(uses) == _command_ids(codec) | set(codec.drive_status_ids.values())
+    assert uses[codec.command_ids[DriveUnit.RR]] == "DBC WheelCmd_RR"
+    traffic = {t.name: t for t in drives.traffic(100.0)}
+    assert len(traffic) == 8 and traffic["DriveStatus_FL"].tick_divider == 2
+    # feedback: none until a status arrives, then the status's values
+    assert all(math.isnan(a.value) and not a.ready for a in drives.feedback())
+    drives.observe(DriveStatusFrame(DriveUnit.FR, 0.75, -0.125, True, False, False, False))
+    drives.observe(DriveStatusFrame(DriveUnit.RL, 0.0, 0.0, True, False, False, True))
+    fb = {a.axis: a for a in drives.feedback()}
+    assert len(fb) == 8
+    assert fb["FR traction"].value == 0.75 and fb["FR steering"].value == -0.125
+    assert fb["FR traction"].ready and fb["FR traction"].state == "enabled"
+    assert not fb["RL steering"].ready and fb["RL steering"].state == "fault"
+    drives.tick(1.0)
+    assert drives.poll_faults() == []  # our frames raise no drive fault (module docstring)
