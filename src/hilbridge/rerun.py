@@ -56,7 +56,7 @@ from hilbridge.codec import (
 from hilbridge.config import Config, ConfigError, from_mapping
 from hilbridge.core.params import ControllerParams
 from hilbridge.core.safety import SafetyParams
-from hilbridge.drives.base import Drives, drives_class
+from hilbridge.drives.base import Drives, open_drives
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.errors import HilbridgeError
 from hilbridge.logs import dbc_sha256
@@ -102,7 +102,9 @@ class RerunSetup:
     source : str
         Where the parameters came from (``"sidecar"``, ``"defaults"``, a file name).
     drives : DrivesConfig, optional
-        The recorded run's drives (``[drives]``): with ``cia402`` / ``odrive`` the re-run
+        The recorded run's drives (``[drives]``; None: ``dbc``, our own frames, as in a
+        sidecar without a configuration). The re-run controller has the protocol's backend
+        and its set-point frames are compared. With ``cia402`` / ``odrive`` the re-run
         controller has that backend, fed the recorded drive frames, and its set-point
         frames are compared; the recorded start-up (SDO, NMT) is not re-run: the backend
         takes the axes as started (:meth:`hilbridge.drives.base.Drives.assume_ready`), and
@@ -311,7 +313,7 @@ def setup_from_sidecar(sidecar: dict[str, Any] | None) -> RerunSetup:
         config.safety,
         lockstep=bool(lockstep),
         source="sidecar" if table is not None else "defaults",
-        drives=config.drives if config.drives.protocol != "dbc" else None,
+        drives=config.drives,
     )
 
 
@@ -377,7 +379,7 @@ def _sidecar_table(sidecar: dict[str, Any], key: str) -> dict[str, Any]:
 def _controller_ids(
     codec: Codec, drives: Drives | None = None
 ) -> tuple[frozenset[int], frozenset[int]]:
-    """(command ids, every id the controller sends); with ``drives``, the backend's."""
+    """(command ids, every id the controller sends); the backend's (default: ``dbc``'s)."""
     sent = {codec.controller_status_id, codec.heartbeat_ids[NODE_CONTROLLER]}
     if drives is None:
         commands = frozenset(codec.command_ids.values())
@@ -393,13 +395,14 @@ def controller_view(
     """The frames of the controller's view, in log order, as ``(index, msg, is_command)``.
 
     Inputs (frames the controller receives) and the controller's command frames, each once
-    (:func:`single_view`); its status and heartbeat frames are left out. With ``drives``
-    the commands are the backend's set-point frames, and the controller's frames before
-    the first position frame (the drives' start-up) are left out too.
+    (:func:`single_view`); its status and heartbeat frames are left out. The commands are
+    the backend's set-point frames (``drives``; default: ``dbc``'s, the codec's
+    ``WheelCmd``); with a backend that has a start-up (:attr:`Drives.startup`), the frames
+    before the first position frame (the drives' start-up) are left out too.
     """
     commands, sent = _controller_ids(codec, drives)
     view: list[tuple[int, can.Message, bool]] = []
-    started = drives is None
+    started = drives is None or not drives.startup
     for i, m in single_view(messages, codec, sent):
         fid = m.arbitration_id
         if fid == codec.position_id:
@@ -647,10 +650,10 @@ def rerun(
     codec = Codec(dbc_path)
     check_dbc(sidecar, codec)
     decoder = Codec(codec.dbc_path)  # decodes payloads for the report, counters reset each time
-    ids_of = None
-    if setup.drives is not None:
-        ids_of = drives_class(setup.drives.protocol)(setup.drives, lambda msg: None)
-        ids_of.close()
+    ids_of = open_drives(
+        setup.drives if setup.drives is not None else DrivesConfig(), lambda msg: None, codec
+    )
+    ids_of.close()
     view = controller_view(messages, codec, ids_of)
     if not setup.lockstep:
         # real time: the bus order is the timestamps' (a node's own log holds what it
@@ -785,8 +788,7 @@ def _run_once(
             node.assume_drives_ready()
             return _rerun(node, view, clock, sent, decoder, tick_times, hints, stop_early)
         finally:
-            if node.drives is not None:
-                node.drives.close()
+            node.drives.close()
     finally:
         bus.shutdown()
 
@@ -807,12 +809,9 @@ def _rerun(
     codec = node.codec
     pos_id = codec.position_id
     period = node.period
-    names = {fid: f"WheelCmd_{u.name}" for u, fid in codec.command_ids.items()}
-    unit_of = {fid: u for u, fid in codec.command_ids.items()}
-    if node.drives is not None:
-        setpoints = node.drives.setpoint_ids()
-        names = {fid: name for fid, (_, name) in setpoints.items()}
-        unit_of = {fid: DriveUnit(w) for fid, (w, _) in setpoints.items()}
+    setpoints = node.drives.setpoint_ids()
+    names = {fid: name for fid, (_, name) in setpoints.items()}
+    unit_of = {fid: DriveUnit(w) for fid, (w, _) in setpoints.items()}
     commands, _ = _controller_ids(codec, node.drives)
     # produced, not yet matched: (tick, t, message, origin view position)
     queue: deque[tuple[int, float, can.Message, int]] = deque()

@@ -1,16 +1,23 @@
 """The ``dbc`` backend: our own frames as one protocol of the registry, beside cia402/odrive.
 
-The backend sends the same bytes as the codec's generic path, with the node's counters.
+The controller node reaches the wheels only through :class:`hilbridge.drives.base.Drives`:
+with ``dbc`` too (the same calls, the same bytes as the codec's generic path), and its
+source names no protocol.
 """
 
 from __future__ import annotations
 
+import ast
 import math
+import re
 from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import can
 import pytest
 
+import hilbridge.drives.dbc as dbc_module
 from hilbridge.codec import (
     Codec,
     DriveStatusFrame,
@@ -18,9 +25,15 @@ from hilbridge.codec import (
     Rejection,
     WheelCommandFrame,
 )
+from hilbridge.core.safety import ControllerState
 from hilbridge.drives.base import BACKENDS, Drives, drives_class, open_drives, twin_class
 from hilbridge.drives.config import PROTOCOLS, DrivesConfig
 from hilbridge.drives.dbc import DbcDrives
+from hilbridge.nodes.controller import ControllerNode
+from hilbridge.nodes.robot import RobotNode
+from hilbridge.sdnotify import SystemdNotifier
+
+SRC = Path(__file__).resolve().parents[2] / "src" / "hilbridge"
 
 
 def test_registry_lists_the_three_protocols_of_the_config() -> None:
@@ -120,3 +133,97 @@ def test_dbc_backend_has_no_startup_and_names_its_frames() -> None:
     assert not fb["RL steering"].ready and fb["RL steering"].state == "fault"
     drives.tick(1.0)
     assert drives.poll_faults() == []  # our frames raise no drive fault (module docstring)
+
+
+class _Spy(DbcDrives):
+    """The dbc backend, recording what the node asks of it."""
+
+    calls: list[tuple[float, tuple[tuple[float, float], ...], bool]]
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.calls = []
+
+    def command(
+        self, now: float, wheels: Sequence[tuple[float, float]], brake: bool = False
+    ) -> None:
+        self.calls.append((now, tuple(wheels), brake))
+        super().command(now, wheels, brake)
+
+
+def test_controller_reaches_our_drive_units_only_through_the_backend(
+    make_bus: Callable[[], can.BusABC], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(dbc_module, "DbcDrives", _Spy)  # what the registry imports
+    sent: list[can.Message] = []
+    ctrl = ControllerNode(
+        make_bus(),
+        lockstep=True,
+        brake_on_exit=False,
+        listeners=[sent.append],
+        notifier=SystemdNotifier(None),
+    )
+    robot = RobotNode(make_bus(), lockstep=True)
+    spy = ctrl.drives
+    assert isinstance(spy, _Spy) and spy.codec is ctrl.codec
+    for _ in range(150):  # one thread: robot, controller, robot (as the scenarios do)
+        robot.publish()
+        while ctrl.poll(0):
+            pass
+        robot.collect(0.0)
+        robot.advance()
+    assert ctrl.state is ControllerState.TRACKING
+    ticks = ctrl.core.ticks + ctrl.core.coasts + ctrl.core.stops
+    assert len(spy.calls) == ticks > 100
+    assert all(len(w) == 4 and not brake for _, w, brake in spy.calls)
+    commands = [m for m in sent if not m.is_rx and m.arbitration_id in _command_ids(ctrl.codec)]
+    assert len(commands) == 4 * len(spy.calls)  # every WheelCmd frame came from the backend
+    assert robot.commands_rx == len(commands) and robot.commands_invalid == 0
+    # the last set-points are what the core computed, and the robot's statuses are the
+    # backend's feedback
+    last = ctrl.last_out
+    assert last is not None
+    assert spy.calls[-1][1] == tuple((w.speed, w.angle) for w in last.wheels)
+    s = ctrl.summary()["drives"]
+    assert s["protocol"] == "dbc" and s["ready"] and s["faults"] == []
+    assert len(s["axes"]) == 8 and all(a["ready"] and math.isfinite(a["value"]) for a in s["axes"])
+    # the end of the loop: zero speed with the brake flag, through the backend too
+    ctrl.exit_commands()
+    assert spy.calls[-1][2] is True and all(speed == 0.0 for speed, _ in spy.calls[-1][1])
+
+
+def _code_strings_and_names(path: Path) -> tuple[list[str], set[str]]:
+    """String constants that are not docstrings, and every name and attribute used."""
+    tree = ast.parse(path.read_text())
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                docstrings.add(id(body[0].value))
+    strings = [
+        n.value
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings
+    ]
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    names |= {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    names |= {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
+    return strings, names
+
+
+def test_controller_node_has_no_protocol_branch() -> None:
+    strings, names = _code_strings_and_names(SRC / "nodes" / "controller.py")
+    protocols = re.compile(r"\b(dbc|cia402|odrive)\b")
+    assert [s for s in strings if protocols.search(s)] == []
+    # nor our command frames by any other way than the backend
+    assert not names & {
+        "WheelCommandFrame",
+        "DriveStatusFrame",
+        "send_wheels",
+        "encode_wheel",
+        "command_ids",
+        "drive_status_ids",
+        "protocol",
+    }
+    assert "open_drives" in names and "command" in names

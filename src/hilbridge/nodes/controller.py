@@ -61,7 +61,7 @@ from hilbridge.core.safety import (
     SafetyMonitor,
     SafetyParams,
 )
-from hilbridge.drives.base import Drives, drives_class
+from hilbridge.drives.base import Drives, open_drives
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
 from hilbridge.nodes.history import History, HistoryView
@@ -74,8 +74,6 @@ log = logging.getLogger(__name__)
 
 #: Heartbeat period (s) while no position frame has been received yet (INIT).
 _INIT_HEARTBEAT = 0.1
-#: Longest wait (s) between two services of a drive backend (heartbeat, start-up steps).
-_DRIVE_TICK = 0.005
 #: Real time: how fast (s per s) the estimated reading lag may grow between frames: more
 #: than a wall clock slewed by NTP (at most 500 ppm) drifts against the monotonic clock.
 _LAG_CREEP = 1e-3
@@ -187,11 +185,13 @@ class ControllerNode:
         (:meth:`hilbridge.codec.Codec.can_filters`); default: on SocketCAN only, where the
         kernel then drops every other frame (a babbler's flood).
     drives : DrivesConfig, optional
-        Real drives (``protocol`` ``"cia402"`` or ``"odrive"``, :mod:`hilbridge.drives`):
-        wheel set-points go through that backend instead of our ``WheelCmd`` frames, its
-        frames are dispatched to it before the codec, its feedback closes the safety loop
-        (a drive fault -> SAFE_STOP and a quick stop of every axis), and the controller
-        does not track until all axes are ready. None or ``"dbc"``: our own frames.
+        The drives (:mod:`hilbridge.drives`; default ``DrivesConfig()``, protocol
+        ``"dbc"``: our own ``WheelCmd`` frames): wheel set-points go through the
+        protocol's backend (:attr:`drives`, from the registry), its frames are dispatched
+        to it before the codec, its feedback closes the safety loop (a drive fault ->
+        SAFE_STOP and a quick stop of every axis), and a backend with a start-up
+        (``cia402``, ``odrive``) is serviced every ``service_interval`` and must have all
+        axes ready before the controller tracks.
     timestamps : bool, optional
         Real time: the event time of a received frame is its bus timestamp (see the module
         docstring); False: the node's ``clock`` when the frame is read. Default: True
@@ -232,17 +232,22 @@ class ControllerNode:
             bus, self.codec, listeners, name="controller", on_fault=self._on_transport_fault
         )
         self.rx_filters = rx_filters
-        self.drives: Drives | None = None
+        #: the drives' backend: the node's only way to the wheels
+        self.drives: Drives = open_drives(
+            drives if drives is not None else DrivesConfig(),
+            self.endpoint.send_message,
+            self.codec,
+            self.endpoint.saturated,
+        )
         self._drives_serviced = -math.inf  # wall time of the last _service_drives (real time)
+        self._drive_every = self.drives.service_interval  # inf: never serviced
         self._recovery_asked = False  # request_drive_recovery: for the next drive service
-        self._drive_ids: frozenset[int] = frozenset()
-        if drives is not None and drives.protocol != "dbc":
-            self.drives = drives_class(drives.protocol)(drives, self.endpoint.send_message)
-            self._drive_ids = self.drives.receive_ids()
+        self._drive_ids = self.drives.receive_ids()
+        self._command = self.drives.command
         self.endpoint.apply_receive_filters("controller", rx_filters, self._drive_ids)
         self.core = ControllerCore(self.params)
         self.safety = SafetyMonitor(self.safety_params, self.period)
-        if self.drives is not None:
+        if self.drives.startup:
             self.safety.require_drives()
         self.drive_frames = 0
         self.plausibility = Plausibility(self.safety_params, self.period)
@@ -369,17 +374,22 @@ class ControllerNode:
 
     # ------------------------------------------------------------------ ticks
     def _send_commands(self, out: TickOutput, action: Action) -> None:
-        if self.drives is not None:
-            self.drives.command(self._drives_now(), [(w.speed, w.angle) for w in out.wheels])
-            return
-        # = send(WheelCommandFrame(unit, speed, angle, brake=...)) x4, without the frames
-        self.endpoint.send_wheels(out.wheels, action is Action.STOP)
+        # every protocol, ours included, through the backend: plain (speed, angle) pairs
+        w0, w1, w2, w3 = out.wheels
+        self._command(
+            self._drives_now(),
+            (
+                (w0.speed, w0.angle),
+                (w1.speed, w1.angle),
+                (w2.speed, w2.angle),
+                (w3.speed, w3.angle),
+            ),
+            action is Action.STOP,
+        )
 
     def _service_drives(self) -> None:
         """Drive start-up and timeouts; their faults and readiness into the safety table."""
         drives = self.drives
-        if drives is None:
-            return
         now = self._drives_now()
         if self._recovery_asked:
             self._recovery_asked = False
@@ -396,7 +406,7 @@ class ControllerNode:
 
     def assume_drives_ready(self) -> None:
         """Replay (``hilbridge rerun``): the recorded run's drives started; take them as ready."""
-        if self.drives is not None:
+        if self.drives.startup:
             self.drives.assume_ready(self._drives_now())
             self.safety.on_drives(self._drives_now(), True)
 
@@ -416,7 +426,7 @@ class ControllerNode:
         again once they are ready and ``recover_frames`` valid positions have arrived.
         """
         now = self._drives_now()
-        if self.drives is None or not self.safety.request_recovery(now):
+        if not self.safety.request_recovery(now):
             return False
         self.drives.recover(now)
         log.warning("controller: drive recovery requested at %.3f s", now)
@@ -582,7 +592,7 @@ class ControllerNode:
             # nothing received yet (INIT): advertise ourselves (a lockstep robot waits for
             # this heartbeat before its first frame; with drives, once they are ready),
             # command nothing
-            if self.drives is not None and not self.drives.ready:
+            if not self.drives.ready:
                 return
             self._send_heartbeat()
             self._send_status(None)
@@ -625,14 +635,16 @@ class ControllerNode:
         """
         due = self._timeout()
         wait = due if timeout is None else min(timeout, due)
-        if self.drives is not None:
-            # real time: at most every _DRIVE_TICK (a drive frame with a fault at once, in
-            # handle); lockstep: every time, so the drives' steps depend on frames only
+        every = self._drive_every
+        if every != math.inf:
+            # real time: at most every service_interval (a drive frame with a fault at
+            # once, in handle); lockstep: every time, so the drives' steps depend on
+            # frames only
             now, last = self.clock(), self._drives_serviced
-            if self.lockstep or not last <= now < last + _DRIVE_TICK:
+            if self.lockstep or not last <= now < last + every:
                 self._drives_serviced = now
                 self._service_drives()
-            wait = min(wait, max(0.0, self._drives_serviced + _DRIVE_TICK - now))
+            wait = min(wait, max(0.0, self._drives_serviced + every - now))
         msg = self.endpoint.recv_message(wait)
         if self.endpoint.down:
             # the bus failed (the monitor is in SAFE_STOP): do not spin on it; reopening is
@@ -684,7 +696,7 @@ class ControllerNode:
         """
         if t_rx is None:
             t_rx = time.perf_counter()
-        if msg.arbitration_id in self._drive_ids and self.drives is not None:
+        if msg.arbitration_id in self._drive_ids:
             # a drive's frame: to its backend, never to the codec
             self.drive_frames += 1
             self.drives.handle(msg, self._drives_now())
@@ -717,6 +729,7 @@ class ControllerNode:
                 )
         else:
             self.other_frames += 1
+            self.drives.observe(item)
 
     def run(
         self,
@@ -813,20 +826,19 @@ class ControllerNode:
                 for tr in self.safety.transitions[-50:]
             ],
         }
-        if self.drives is not None:
-            out["drives"] = {
-                "protocol": self.drives.name,
-                "ready": self.drives.ready,
-                "frames_rx": self.drive_frames,
-                "faults": [str(f) for f in self.drives.fault_log[-50:]],
-                "fault_counts": dict(self.safety.drive_faults),
-                "recoveries": self.safety.recoveries,
-                "recoveries_refused": self.safety.recoveries_refused,
-                "axes": [
-                    {"axis": a.axis, "ready": a.ready, "value": a.value, "state": a.state}
-                    for a in self.drives.feedback()
-                ],
-            }
+        out["drives"] = {
+            "protocol": self.drives.name,
+            "ready": self.drives.ready,
+            "frames_rx": self.drive_frames,
+            "faults": [str(f) for f in self.drives.fault_log[-50:]],
+            "fault_counts": dict(self.safety.drive_faults),
+            "recoveries": self.safety.recoveries,
+            "recoveries_refused": self.safety.recoveries_refused,
+            "axes": [
+                {"axis": a.axis, "ready": a.ready, "value": a.value, "state": a.state}
+                for a in self.drives.feedback()
+            ],
+        }
         out.update(self.endpoint.counters())
         out.update(s.as_dict())
         if not self.lockstep:

@@ -14,7 +14,6 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
-from typing import Protocol
 
 import can
 
@@ -25,15 +24,6 @@ from hilbridge.transport import classify_can_error
 __all__ = ["Endpoint", "Listener", "send_every"]
 
 Listener = Callable[[can.Message], None]
-
-
-class Setpoint(Protocol):
-    """A wheel setpoint: signed ``speed`` (m/s) and steering ``angle`` (rad)."""
-
-    @property
-    def speed(self) -> float: ...
-    @property
-    def angle(self) -> float: ...
 
 
 FaultHandler = Callable[[str, BaseException], None]
@@ -193,32 +183,6 @@ class Endpoint:
         if encoded.saturated:
             self.saturated.update(encoded.saturated)
         return encoded if self.send_message(encoded.message) else None
-
-    def send_wheels(self, wheels: Iterable[Setpoint], brake: bool = False) -> int:
-        """Send one enabled command per drive unit, FL FR RL RR (the controller's tick).
-
-        Parameters
-        ----------
-        wheels : iterable of 4 objects with ``speed`` (m/s) and ``angle`` (rad)
-            E.g. :attr:`hilbridge.core.pipeline.TickOutput.wheels`.
-        brake : bool
-            Brake flag of all four.
-
-        Returns
-        -------
-        int
-            Commands sent (4 unless sends failed).
-        """
-        encode = self.codec.encode_wheel
-        send = self.send_message
-        saturated = self.saturated
-        sent = 0
-        for unit, wheel in enumerate(wheels):
-            msg, sat = encode(unit, wheel.speed, wheel.angle, True, brake)
-            if sat:
-                saturated.update(sat)
-            sent += send(msg)
-        return sent
 
     def send_message(self, msg: can.Message) -> bool:
         """Send a raw message (already encoded); return False if the bus refused it.

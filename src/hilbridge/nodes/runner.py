@@ -27,6 +27,7 @@ from hilbridge.core.model_error import ModelError
 from hilbridge.core.params import ControllerParams, NoiseParams
 from hilbridge.core.safety import ControllerState, SafetyParams
 from hilbridge.core.trajectory import make_trajectory
+from hilbridge.drives.base import drives_class
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.endpoint import Listener
@@ -269,7 +270,8 @@ def run_in_process(
     stop = stop if stop is not None else threading.Event()
     period = 1.0 / cfg.controller.rate_hz  # the sensor's too: one tick per position frame
     safety = cfg.safety if cfg.safety is not None else SafetyParams()
-    with_drives = cfg.drives is not None and cfg.drives.protocol != "dbc"
+    # drives with a start-up (cia402, odrive): the robot waits for the controller
+    with_drives = cfg.drives is not None and drives_class(cfg.drives.protocol).startup
     stop_requested = False  # the caller ended the run early (e.g. SIGINT)
     if cfg.outage is not None:
         on_period = _with_outage(cfg.outage, on_period)
