@@ -137,9 +137,10 @@ def pair() -> Iterator[tuple[can.BusABC, can.BusABC]]:
     b.shutdown()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def demo_logs(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Path]:
-    """``demo_logs(".blf")``: a lockstep demo log in that format (recorded once per module)."""
+    """``demo_logs(".blf")``: a lockstep demo log in that format, recorded once per session
+    (per pytest-xdist worker); read-only: a test that edits one edits a copy."""
     cache: dict[str, Path] = {}
     base = tmp_path_factory.mktemp("demo")
 

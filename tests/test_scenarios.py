@@ -126,31 +126,45 @@ def test_deterministic(base: object) -> None:
     assert a == b
 
 
-def test_sensor_outage_resumes_where_the_robot_stopped() -> None:
+@pytest.fixture(scope="module")
+def outage_base() -> object:
+    """The fault-free reference of the sensor-outage runs (17.5 s), made once for both tests.
+
+    A baseline has no faults: it depends on the controller, plant, noise and seed, not on
+    ``start``, ``settle`` or ``tail``, so its first 14.5 s are bit for bit the baseline a
+    14.5 s run with ``start=11`` makes by itself.
+    """
+    cfg = SuiteConfig(start=12.0)
+    return baseline(cfg, [BY_NAME["sensor_outage"]])
+
+
+def test_sensor_outage_resumes_where_the_robot_stopped(outage_base: object) -> None:
     """0.5 s without the sensor: with "hold" the path resumes; "catch_up" races after it."""
     from hilbridge.core.params import ControllerParams, TrajectorySpec
 
     # once converged (from 11 s): during the convergence from the start pose both race
     cfg = replace(CFG, start=11.0)
-    hold = run_scenario(BY_NAME["sensor_outage"], cfg)
+    # what is asserted here does not read the baseline (sensor_outage is not judged on the
+    # RMS; only error_recovery_s, not checked here, does), so one serves both runs
+    hold = run_scenario(BY_NAME["sensor_outage"], cfg, outage_base)
     assert hold.passed, hold.failures
     assert hold.safe_stops == 1 and hold.final_state == "TRACKING"
     catch_cfg = replace(
         cfg, controller=ControllerParams(trajectory=TrajectorySpec(on_stop="catch_up"))
     )
-    catch = run_scenario(BY_NAME["sensor_outage"], catch_cfg)
+    catch = run_scenario(BY_NAME["sensor_outage"], catch_cfg, outage_base)
     assert hold.rms_after_recovery is not None and catch.rms_after_recovery is not None
     assert hold.rms_after_recovery < 0.3 * catch.rms_after_recovery, (hold, catch)
 
 
-def test_sensor_outage_error_is_back_within_two_seconds() -> None:
+def test_sensor_outage_error_is_back_within_two_seconds(outage_base: object) -> None:
     """Issue 15: 0.5 s without the sensor at 12 s (the controller converged), ``hold``: the
     true error is back under 2x the fault-free ``rms_ss`` within 2 s of the sensor's return
     (``hilbridge scenarios --only sensor_outage --start 12``; simulated clock). It took ~9 s
     before the start phase modelled the brake's timing and the drives' response."""
     cfg = SuiteConfig(start=12.0)
     scn = BY_NAME["sensor_outage"]
-    result = run_scenario(scn, cfg, baseline(cfg, [scn]))
+    result = run_scenario(scn, cfg, outage_base)
     assert result.passed, result.failures
     assert result.error_recovery_s is not None, result  # None: not back within the run
     assert result.error_recovery_s <= 2.0, result

@@ -152,7 +152,8 @@ def test_recovery_is_explicit_and_rate_limited(make_bus: Callable[[], can.BusABC
         if robot.k == 350:  # 1.5 s after: granted, the drives start again
             asked.append((robot.t, c.recover_drives()))
 
-    pair.run(6.0, on_period)
+    # 5 s: the restarted drives are tracking again ~3.7 s in (the run shows it at 3.66 s)
+    pair.run(5.0, on_period)
     assert [ok for _, ok in asked] == [False, True]
     states = [(t.to_state.name, round(t.t, 2)) for t in c.safety.transitions]
     assert states[0] == ("TRACKING", 0.0) and states[1][0] == "SAFE_STOP"
@@ -195,7 +196,8 @@ def test_dead_controller_every_drive_at_zero_within_consumer_time_plus_ramp(
             killed.append(robot.t)
             pair.c_stop.set()  # the controller dies: not one more frame
 
-    r = pair.run(7.0, on_period)
+    # 1 s after the kill: the bound below is ~0.6 s (they stand still ~0.55 s after it)
+    r = pair.run(6.0, on_period)
     samples = pair.robot.samples
     t_kill = killed[0]
     v0 = max(abs(s) for s in samples[500].speeds)
