@@ -11,7 +11,7 @@ from pathlib import Path
 
 import can
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
 from hilbridge.transport import open_bus
 
@@ -19,6 +19,12 @@ from hilbridge.transport import open_bus
 # same examples every run and no deadline, so a verdict depends on the mutant alone, not on
 # a loaded machine or the mutation tool's overhead
 settings.register_profile("mutation", deadline=None, derandomize=True, database=None)
+# every other run: hypothesis's defaults without its timing checks (a 200 ms deadline per
+# example, "too slow" data generation): on a shared 2-core machine, or with the suite's two
+# pytest-xdist workers beside other jobs, one slow example is the machine's, not the code's
+# (speed is measured in benchmarks, never asserted in tests)
+settings.register_profile("hilbridge", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("hilbridge")
 
 
 def vcan_available(channel: str = "vcan0") -> bool:
