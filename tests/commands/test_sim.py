@@ -44,16 +44,11 @@ def test_sim_bad_parameter_is_a_clear_error(
     assert field in capsys.readouterr().err
 
 
-def test_sim_plot_and_paper_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_sim_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--plot writes a PNG (the --paper-figures files: test_progress_and_wrote_lines_...)."""
     png = tmp_path / "run.png"
     assert main(["sim", "--duration", "3", "--plot", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    out = tmp_path / "figs"
-    assert main(["sim", "--duration", "2", "--paper-figures", str(out)]) == 0
-    names = sorted(p.name for p in out.glob("fig*.png"))
-    assert len(names) == 10 and names[0].startswith("fig02") and names[-1].startswith("fig11")
-    summary = (out / "summary.md").read_text()
-    assert summary.count("| smc |") == 3 and "| fast | pid |" in summary
 
 
 def test_sim_unwritable_outputs_are_one_line_errors(
@@ -124,9 +119,16 @@ def test_progress_and_wrote_lines_only_on_a_terminal(
     import sys
 
     monkeypatch.setattr(sys.stderr, "isatty", lambda: tty)
-    argv = ["sim", "--paper-figures", str(tmp_path / "f"), "--duration", "0.2"]
+    out = tmp_path / "f"
+    argv = ["sim", "--paper-figures", str(out), "--duration", "0.2"]
     assert main([*argv, "-q"] if quiet else argv) == 0
     err = capsys.readouterr().err
+    # the figures and summary.md are written however the progress is shown (these runs
+    # check them: 10 figures take most of a run's time)
+    names = sorted(p.name for p in out.glob("fig*.png"))
+    assert len(names) == 10 and names[0].startswith("fig02") and names[-1].startswith("fig11")
+    summary = (out / "summary.md").read_text()
+    assert summary.count("| smc |") == 3 and "| fast | pid |" in summary
     shown = tty and not quiet
     assert ("wrote 10 figures and summary.md" in err) is shown
     assert ("sim smc/none: " in err) is shown
