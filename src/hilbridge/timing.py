@@ -292,7 +292,7 @@ def sensor_periods(counter_step: int, elapsed: float, period: float, modulo: int
     step ``counter_step + modulo * m`` nearest ``elapsed / period``. The counter decides
     within half its range (a frame delayed on its way, however late, keeps its index); time
     only unwraps it. (A sensor that fell silent does not advance its counter: its silence is
-    then counted to within half the counter's range.)
+    then counted to within half the counter's range; :class:`SensorSchedule` corrects that.)
 
     Parameters
     ----------
@@ -316,6 +316,111 @@ def sensor_periods(counter_step: int, elapsed: float, period: float, modulo: int
         return step  # no usable time (none, or timestamps going back): the counter alone
     m = max(0, round((elapsed / period - step) / modulo))
     return step + modulo * m
+
+
+class SensorSchedule:
+    """The sensor's own schedule: whole periods a sensor did not count (a silence).
+
+    The E2E counter counts the frames a sensor *produced*; a sensor that fell silent (no
+    fix, a hung process, an unplugged cable) produced none, so when it comes back its
+    counter has not counted the silence, and :func:`sensor_periods` can place its frames
+    up to half the counter's range off (a 0.5 s silence at 100 Hz, 50 periods, reads as
+    48 = 16 * 3). The frames then arrive whole periods later than their index allows, and
+    keep doing so: this class watches each accepted frame's lateness against the sensor's
+    schedule, ``event = phase + k * period + lateness`` with ``phase`` the earliest
+    ``event - k * period`` seen (allowed to creep up by ``creep`` s per s, a sensor clock
+    that runs slow against ours), and once ``confirm`` frames in a row are at least
+    ``s >= 2`` periods late (``floor(lateness / period + tol)``), it moves the index on by
+    ``s`` (the smallest of them); a slip of one period needs ``confirm_one`` frames, since
+    a sensor that stalls sends frames up to (not quite) a period late, with their counters
+    (the virtual robot counts a frame it could not send in time as missed). One late frame
+    (a sender preempted between sampling and sending, a frame delayed on its way) keeps its
+    index: the frame after it is on time.
+
+    Pure: the event times (s) are passed in (a re-run of a capture makes the same calls).
+
+    Parameters
+    ----------
+    period : float
+        Sensor period (s).
+    confirm : int
+        Frames in a row that must show a slip of two periods or more (>= 1).
+    confirm_one : int
+        Frames in a row that must show a slip of one period (>= 1).
+    tol : float
+        Lateness (periods) counted up to the next whole period: a frame ``1 - tol`` periods
+        late is one period late (the phase's creep over a silence, timestamp jitter).
+    creep : float
+        How fast (s per s) the phase may move later between frames (a sensor's clock
+        against ours: crystals are good to 1e-4).
+
+    Attributes
+    ----------
+    slips : int
+        Frames whose index was corrected.
+    slipped : int
+        Periods added by the corrections (net: negative for frames moved back).
+    """
+
+    def __init__(
+        self,
+        period: float,
+        confirm: int = 2,
+        confirm_one: int = 5,
+        tol: float = 0.15,
+        creep: float = 2e-4,
+    ) -> None:
+        self.period = period
+        self.confirm = max(1, int(confirm))
+        self.confirm_one = max(1, int(confirm_one))
+        self.tol = tol
+        self.creep = creep
+        self.slips = 0
+        self.slipped = 0
+        self._phase = math.nan  # event time of index 0 (s); nan: no frame yet
+        self._at = 0.0  # event time of the last update (s)
+        self._run = 0  # consecutive frames at least one period late
+        self._slip = 0  # the smallest slip among them (periods)
+
+    def reset(self) -> None:
+        """Forget the schedule (a new sensor time base starts at the next frame)."""
+        self._phase = math.nan
+        self._run = self._slip = 0
+
+    def index(self, k: int, event: float, k_prev: int | None = None, modulo: int = 16) -> int:
+        """The sensor index of a frame that :func:`sensor_periods` put at ``k``, received at
+        event time ``event`` (s); ``k`` itself unless the sensor's schedule slipped.
+
+        ``k_prev``: the index of the frame before (None: none). A frame cannot arrive before
+        its time: one that the counter's unwrapping put ``modulo`` periods (or more) too far
+        is moved back by whole counter ranges at once, down to just after ``k_prev``.
+        """
+        if not math.isfinite(event):
+            return k
+        period = self.period
+        if math.isnan(self._phase):
+            self._phase, self._at = event - k * period, event
+            return k
+        k_counter = k
+        phase = self._phase + self.creep * max(event - self._at, 0.0)
+        late = math.floor((event - phase) / period - k + self.tol)
+        while late <= -1 and k_prev is not None and k - modulo > k_prev:
+            k -= modulo
+            late += modulo
+        if late >= 1:
+            self._slip = late if self._run == 0 else min(self._slip, late)
+            self._run += 1
+            if self._run >= (self.confirm if self._slip >= 2 else self.confirm_one):
+                k += self._slip
+                self._run = self._slip = 0
+        else:
+            self._run = self._slip = 0
+        if k != k_counter:
+            self.slips += 1
+            self.slipped += k - k_counter
+        self._phase = min(phase, event - k * period)
+        self._at = event
+        return k
 
 
 @dataclass

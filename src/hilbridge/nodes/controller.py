@@ -13,7 +13,9 @@ Time bases (design.md "Controller time base")
   ``k`` advances by ``1 + lost`` per accepted frame (the E2E counter step). In real time
   the counter step is unwrapped with the time between the frames' receive timestamps
   (:func:`hilbridge.timing.sensor_periods`): however many frames the sensor missed (the
-  counter wraps after 16), ``k`` stays the sensor's own sample index.
+  counter wraps after 16), ``k`` stays the sensor's own sample index. A sensor back from a
+  silence has not counted it: :class:`hilbridge.timing.SensorSchedule` moves ``k`` on by the
+  whole periods its frames then keep arriving late (from the second frame after it).
 * ``now`` given to the safety monitor is sensor time in lockstep (so a lockstep run is
   deterministic however slowly the machine runs); a sensor that falls silent is then
   detected by a wall-clock timeout (``lockstep_timeout``), after which the monitor is told
@@ -66,7 +68,7 @@ from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
 from hilbridge.nodes.history import History, HistoryView
 from hilbridge.sdnotify import SystemdNotifier
-from hilbridge.timing import LatencyStats, QuietGc, sensor_periods
+from hilbridge.timing import LatencyStats, QuietGc, SensorSchedule, sensor_periods
 
 __all__ = ["ControllerNode", "ControllerTick"]
 
@@ -298,6 +300,8 @@ class ControllerNode:
         self._deadline: float | None = None  # next timer tick (event time); None: no position yet
         self._last_counter = 0  # E2E counter of the last accepted position frame
         self._last_event: float | None = None  # event time of the last accepted position frame
+        #: real time: the sensor's schedule (periods a silent sensor did not count)
+        self.schedule = SensorSchedule(self.period)
         self._last_pos_wall = self._last_rx_wall
         self._n_ticks = 0
         self._hb_alive = 0
@@ -526,6 +530,10 @@ class ControllerNode:
             self._last_counter = frame.counter
             self._last_event = now
             k = 0 if self.k is None else self.k + step
+            # a sensor back from a silence has not counted it: its schedule says how long
+            k = self.schedule.index(k, now, self.k, COUNTER_MODULO)
+            if self.k is not None:
+                step = k - self.k
             if self._last_arrival is not None:
                 self.arrival.record(abs(t_rx - self._last_arrival - step * self.period))
             self._last_arrival = t_rx
