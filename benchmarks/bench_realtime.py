@@ -161,6 +161,10 @@ def run_one(
         "loadavg_after": loadavg(),
         "outage": list(outage) if outage is not None else None,
         "errors_from_outage": errors,
+        # why the controller stopped (the safety monitor's transitions to SAFE_STOP)
+        "safe_stop_reasons": [
+            tr.reason for tr in res.controller.safety.transitions if tr.to_state.name == "SAFE_STOP"
+        ],
     }
 
 
@@ -457,6 +461,7 @@ def outage_mode(args: argparse.Namespace, outage: tuple[float, float]) -> int:
             f"({'MET' if r['recovery_target_met'] else 'MISSED'}: <= 2 s); loadavg "
             f"{r['loadavg_before']}"
         )
+        print(f"    safe stops, why: {'; '.join(r['safe_stop_reasons']) or 'none'}")
     return 0
 
 

@@ -243,3 +243,76 @@ def test_timing_realtime_option_reruns_a_capture_at_its_own_rate(
     assert status == 0
     # at the configured rate it does not match: the rate taken from the capture mattered
     assert main(["rerun", str(log), "--timing", "realtime", "--set", "controller.rate_hz=100"]) == 1
+
+
+def backlog_capture(unread: int, rate_hz: float = 20.0) -> tuple[list[can.Message], int]:
+    """A candump-style capture (every frame once, as on the bus) of a run whose controller
+    stopped reading ``unread`` periods before the robot's end (a loaded machine), then was
+    told to stop: its exit brake commands follow frames it never read.
+
+    Returns (messages, position frames the controller did not read).
+    """
+    frames: list[can.Message] = []
+
+    def on_bus(msg: can.Message) -> None:
+        if not msg.is_rx:
+            frames.append(msg)
+
+    with cosim_pair(ControllerParams(rate_hz=rate_hz), stamp_controller=True, timestamps=True) as (
+        robot,
+        controller,
+        _,
+        _,
+    ):
+        robot.endpoint.listeners.append(on_bus)
+        controller.endpoint.listeners.append(on_bus)
+        n = math.floor(20.0 * rate_hz + 1e-9) + 1
+        read = {"positions": 0}
+
+        def script(r: RobotNode) -> None:
+            if r.k == n - unread:
+                read["positions"] = controller.k + 1 if controller.k is not None else 0
+                controller.poll = lambda timeout=None: False  # type: ignore[method-assign]
+
+        robot.run(duration=20.0, on_period=script)
+        controller.exit_commands()  # SIGTERM: brake on exit, the backlog unread
+    frames.sort(key=lambda m: m.timestamp)
+    for m in frames:
+        m.is_rx = True  # candump: everything received
+    pos_id = Codec().position_id
+    sent = sum(1 for m in frames if m.arbitration_id == pos_id)
+    return frames, sent - read["positions"]
+
+
+@pytest.mark.parametrize("unread", [1, 18])
+def test_a_controller_that_stopped_with_frames_unread(unread: int) -> None:
+    """The VM's "72 extra re-run commands after the last recorded command": the capture
+    holds position frames the controller never read (it was behind when it was stopped);
+    the re-run acts on the frames it read and compares its exit brake commands."""
+    msgs, not_read = backlog_capture(unread)
+    assert not_read >= unread
+    res = rerun(msgs, setup(rate_hz=20.0))
+    assert res.mismatches == 0, (res.reasons, res.first_mismatch)
+    assert res.exit_brake and res.matched == res.recorded == len(commands(msgs))
+    assert res.unread_at_exit >= not_read  # (with the robot's other frames after them)
+    assert res.positions == sum(1 for m in msgs if m.arbitration_id == Codec().position_id) - (
+        not_read
+    )
+
+
+def test_a_last_group_that_is_no_exit_brake_stays_a_mismatch() -> None:
+    """Not read, or answered wrongly? Only an exit brake says the frames were not read."""
+    msgs, _ = backlog_capture(1)
+    ids = set(Codec().command_ids.values())
+    last = max(i for i, m in enumerate(msgs) if m.arbitration_id in ids)
+    data = bytearray(msgs[last].data)
+    data[2] ^= 0x40  # another speed (CRC not refreshed: the payload simply differs)
+    msgs[last] = can.Message(
+        timestamp=msgs[last].timestamp,
+        arbitration_id=msgs[last].arbitration_id,
+        data=bytes(data),
+        is_extended_id=msgs[last].is_extended_id,
+        is_rx=True,
+    )
+    res = rerun(msgs, setup(rate_hz=20.0), reconstruct=False)  # (no timer decision here)
+    assert res.mismatches > 0 and res.unread_at_exit == 0

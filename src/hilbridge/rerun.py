@@ -23,7 +23,11 @@ Every command frame the re-run produces is queued; every recorded command frame 
 compared, byte for byte, with the next queued one (first in, first out, so frames still
 in flight when the next position was logged match too). A recorded command with nothing
 queued means the node's timer ticked (sensor late, or the brake frames sent on exit): the
-re-run ticks the timer at that frame's timestamp. Re-run with the recorded controller and
+re-run ticks the timer at that frame's timestamp. A capture of the bus (``candump``) may
+hold frames the controller never read: it was behind when it was told to stop, and its
+exit brake commands follow them. The re-run then made ticks the log has no commands for;
+it is repeated without those frames (``unread_at_exit``), and that is kept only if the
+exit brake then matches exactly. Re-run with the recorded controller and
 configuration, a lockstep log must give zero mismatches; with another controller or other
 gains the comparison is open loop (the positions stay those of the recorded run) and the
 RMS difference of speeds and angles per wheel is the useful figure.
@@ -233,6 +237,11 @@ class RerunResult:
         Commands of the last tick(s) that the log ended before recording.
     exit_brake : bool
         The log ends with the brake commands the node sends when it stops.
+    unread_at_exit : int
+        Input frames the recorded controller had not read when it stopped: its exit brake
+        commands came without a tick for them (a receive backlog: a node that was behind,
+        on a loaded machine, when it was told to stop). Taken as such only when the re-run
+        without them matches better (see :func:`rerun`); they are then not re-run.
     recorded : int
         Command frames in the log (compared or not produced by the re-run).
     matched : int
@@ -263,6 +272,7 @@ class RerunResult:
     ticks_per_s: float = 0.0
     trailing: int = 0
     exit_brake: bool = False
+    unread_at_exit: int = 0
     recorded: int = 0
     matched: int = 0
     bit_exact: float = 1.0
@@ -694,6 +704,20 @@ def rerun(
             hints[pos] = alt
             found.append(trial.describe_hint(pos, alt))
     final = run(hints, False, tick_times)
+    if final.unread_from is not None:
+        # the re-run made ticks the log has no commands for, after the node's last command
+        # group: if that group is its exit brake, the node stopped with frames unread
+        # (a receive backlog); again without them, kept if the exit brake then matches
+        # exactly and the whole comparison is better
+        times: list[float] | None = [] if tick_times is not None else None
+        without = _run_once(
+            setup, codec.dbc_path, view, decoder, hints, False, times, final.unread_from
+        )
+        r = without.result
+        if without.exit_mismatches == 0 and r.mismatches < final.result.mismatches:
+            final = without
+            if tick_times is not None and times is not None:
+                tick_times[:] = times
     res = final.result
     res.reconstructed = found
     return res
@@ -711,6 +735,11 @@ class _Run:
         self.points: list[int] = []
         self.kind: dict[int, str] = {}  # "input" | "timer"
         self.context: dict[int, tuple[float, float, float]] = {}  # (event, deadline, period)
+        #: view position of the first input the re-run made a tick for that the log has no
+        #: commands for, after the log's last command group (None: no such tick)
+        self.unread_from: int | None = None
+        #: mismatches from the exit brake group on (None: no exit brake found)
+        self.exit_mismatches: int | None = None
 
     def decisions_before(self, pos: int, n: int) -> list[int]:
         """The last ``n`` decision points at or before view position ``pos``."""
@@ -761,8 +790,10 @@ def _run_once(
     hints: dict[int, str],
     stop_early: bool,
     tick_times: list[float] | None,
+    skip_from: int | None = None,
 ) -> _Run:
-    """One pass over the view on a new node (see :func:`rerun`)."""
+    """One pass over the view on a new node (see :func:`rerun`); inputs from view position
+    ``skip_from`` on are not fed (the recorded node never read them)."""
     codec = Codec(dbc_path)
     clock = ManualClock()  # the recorded timestamp of the frame being handled
     sent: list[can.Message] = []  # what the node sent since the last collect()
@@ -786,7 +817,9 @@ def _run_once(
         )
         try:
             node.assume_drives_ready()
-            return _rerun(node, view, clock, sent, decoder, tick_times, hints, stop_early)
+            return _rerun(
+                node, view, clock, sent, decoder, tick_times, hints, stop_early, skip_from
+            )
         finally:
             node.drives.close()
     finally:
@@ -802,6 +835,7 @@ def _rerun(
     tick_times: list[float] | None = None,
     hints: dict[int, str] | None = None,
     stop_early: bool = False,
+    skip_from: int | None = None,
 ) -> _Run:
     """The re-run loop of :func:`rerun` on a ready node."""
     hints = hints or {}
@@ -892,10 +926,16 @@ def _rerun(
     last_input = max((p for p, (_, _, is_cmd) in enumerate(view) if not is_cmd), default=-1)
     n_commands_left = sum(1 for _, _, is_cmd in view if is_cmd)
     last_event = (math.nan, math.nan)  # (event time, deadline) of the last position frame
+    exit_origin: int | None = None  # see below: the origin of a tick the last group met
+    mismatches_before_exit = 0
+    at_exit_brake: int | None = None  # mismatches before the exit brake group
     for p, (index, msg, is_cmd) in enumerate(view):
         if stop_early and run.first_bad is not None:
             break
         ts = msg.timestamp
+        if not is_cmd and skip_from is not None and p >= skip_from:
+            res.unread_at_exit += 1  # the node had not read it when it stopped
+            continue
         if not is_cmd:
             clock.t = ts
             origin = p
@@ -928,12 +968,18 @@ def _rerun(
                     tick_times.append(time.perf_counter() - t_in)
             collect()
             continue
+        if exit_origin is None and p > last_input and n_commands_left <= n_units and queue:
+            # the log's last command group (after every input) meets ticks of the re-run's:
+            # the first of them, if the group is an exit brake and not that tick's
+            exit_origin = queue[0][3]
+            mismatches_before_exit = res.mismatches
         if not queue:
             clock.t = ts
             origin = p
             if p > last_input and n_commands_left <= n_units and node.k is not None:
                 node.exit_commands()  # what the node sends when its loop ends
                 res.exit_brake = True
+                at_exit_brake = res.mismatches
             else:
                 # a command nobody asked for: the node's timer ticked (sensor late)
                 if not node.lockstep and node._deadline is not None:
@@ -997,6 +1043,10 @@ def _rerun(
                 bytes(produced.data),
                 "produced by the re-run, not in the log",
             )
+    if at_exit_brake is not None:
+        run.exit_mismatches = res.mismatches - at_exit_brake
+    if exit_origin is not None and res.mismatches > mismatches_before_exit:
+        run.unread_from = exit_origin  # (rerun() tries the pass without the frames from it)
     res.position_rejected = node.position_rejected
     res.late_frames = node.late_frames
     res.ticks_per_s = res.ticks / res.elapsed_s if res.elapsed_s > 0 else math.inf

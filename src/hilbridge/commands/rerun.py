@@ -226,6 +226,11 @@ def _text(out: dict[str, Any], result: Any) -> str:
             f"  {len(result.reconstructed)} timer decisions reconstructed from the capture, "
             f"e.g. {result.reconstructed[0]['reason']}"
         )
+    if result.unread_at_exit:
+        lines.append(
+            f"  {result.unread_at_exit} frames the controller had not read when it stopped "
+            "(its exit brake commands came without their ticks): not re-run"
+        )
     for why, n in sorted(result.reasons.items(), key=lambda kv: -kv[1]):
         lines.append(f"  {n} mismatches: {why}")
     if out["mode"] == "open_loop" or result.mismatches:
