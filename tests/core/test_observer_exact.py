@@ -216,8 +216,9 @@ def test_arc_displacement_series_to_the_last_bits(th: float) -> None:
     omega = th / dt
     th = omega * dt  # as arc_displacement forms it
     dx, dy, p3, p4 = arc_displacement(0.0, 1.0, zeta, omega, dt)
-    assert dx == pytest.approx(zeta * math.sin(th) / omega, rel=1e-13)
-    assert dy == pytest.approx(zeta * 2.0 * math.sin(0.5 * th) ** 2 / omega, rel=1e-13)
+    # abs=0: dy is ~4e-6 m, within approx's default absolute tolerance (1e-12) of anything
+    assert dx == pytest.approx(zeta * math.sin(th) / omega, rel=1e-13, abs=0.0)
+    assert dy == pytest.approx(zeta * 2.0 * math.sin(0.5 * th) ** 2 / omega, rel=1e-13, abs=0.0)
     assert (p3, p4) == (math.sin(th), math.cos(th))
 
 
