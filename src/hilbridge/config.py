@@ -420,6 +420,8 @@ RETIRED_KEYS: dict[str, RetiredKey] = {
 ADDED_KEYS: dict[str, object] = {
     # the reference stood still during stops from issue 15 on; before, it ran on
     "controller.trajectory.on_stop": "catch_up",
+    # CiA 402 traction in counts/s from issue 12's velocity-unit change on; before, rpm
+    "drives.cia402_speed_unit": "rpm",
 }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import struct
 import threading
 from collections.abc import Callable
@@ -13,7 +14,8 @@ from drives_harness import Loop
 
 from hilbridge.core.drive import DriveParams, DriveUnitModel
 from hilbridge.drives.cia402 import Cia402Twin, default_eds_path
-from hilbridge.drives.config import DrivesConfig
+from hilbridge.drives.config import AxisConfig, DrivesConfig, WheelConfig
+from hilbridge.drives.units import AxisScaling
 
 WHEELS = ((1.0, 0.3), (1.0, 0.3), (1.0, -0.3), (1.0, -0.3))
 
@@ -102,6 +104,44 @@ def test_eight_axes_start_and_follow(make_bus: Callable[[], can.BusABC]) -> None
     assert int.from_bytes(node.get_data(0x1016, 1), "little") == (0x7F << 16) | 150
     assert int.from_bytes(node.get_data(0x6007, 0), "little") == 3
     assert loop.faults == [] and loop.unhandled == 0
+
+
+@pytest.mark.parametrize("speed_unit", ["auto", "rpm"])
+def test_controller_and_twin_agree_on_the_velocity_unit(
+    make_bus: Callable[[], can.BusABC], speed_unit: str
+) -> None:
+    """The RPDO's 0x60FF, the twin's wheel command, the TPDO's 0x606C and the ramps: one unit.
+
+    Default (auto) is counts/s (1 m/s = 65189.86 counts/s with gear 10, radius 0.1 m, 4096
+    counts); rpm (954.93 rpm per m/s) is the option for drives that take rpm.
+    """
+    trac = AxisScaling(gear_ratio=10.0, wheel_radius=0.1, speed_unit=speed_unit)  # type: ignore[arg-type]
+    wheel = WheelConfig(traction=AxisConfig(0, trac))
+    # (SDO timeout generous for a loaded machine: the SDO job's timeouts are wall-clock)
+    cfg = DrivesConfig(
+        protocol="cia402", FL=wheel, FR=wheel, RL=wheel, RR=wheel, sdo_timeout=3.0, sdo_retries=3
+    )
+    loop = Loop(make_bus, cfg)
+    assert loop.until(lambda: loop.drives.ready, 2.0) < 2.0, loop.faults
+    v = 1.2345
+    loop.run(150, [(v, 0.1)] * 4)
+    per_ms = 10.0 / (2 * math.pi * 0.1) * (60.0 if speed_unit == "rpm" else 4096.0)
+    raw = round(v * per_ms)  # 80477 counts/s or 1179 rpm
+    assert raw == (1179 if speed_unit == "rpm" else 80477)
+    for i, t in enumerate(loop.twin.axes[0::2]):
+        assert t.target == raw  # what the controller's RPDO carried
+        speed, _, enabled = loop.twin.setpoint(i)
+        assert enabled and speed == pytest.approx(raw / per_ms, rel=1e-12)  # the twin's reading
+    assert [m.speed for m in loop.models] == pytest.approx([raw / per_ms] * 4, abs=1e-6)
+    # the controller reads the twin's 0x606C back in the same unit (within one raw step)
+    fb = loop.drives.feedback()[0::2]
+    assert [f.value for f in fb] == pytest.approx([raw / per_ms] * 4, abs=1.0 / per_ms)
+    # the ramps the controller wrote, in the twin's object dictionary: 6 / 6 / 10 m/s^2
+    node = loop.twin.axes[0].node
+    ramps = [int.from_bytes(node.get_data(i, 0), "little") for i in (0x6083, 0x6084, 0x6085)]
+    assert ramps == [round(6 * per_ms), round(6 * per_ms), round(10 * per_ms)]
+    steer = [int.from_bytes(loop.twin.axes[1].node.get_data(0x6085, 0), "little")]
+    assert steer == [round(10 * 50 * 4096 / (2 * math.pi))]  # 10 rad/s^2 in counts/s^2
 
 
 @pytest.mark.parametrize(

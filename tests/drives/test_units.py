@@ -24,8 +24,13 @@ def test_encoder_count_and_gear_example_by_hand() -> None:
     assert rps.speed_to_raw(1.0).raw == pytest.approx(16.0, rel=1e-12)
     assert cps.speed_to_raw(-0.25).raw == -16384.0  # reverse: a quarter of it, negative
     # mounted the other way round: the same wheel speed is the opposite motor speed
-    flipped = AxisScaling(gear_ratio=16, counts_per_rev=4096, wheel_radius=r, direction=-1)
+    flipped = AxisScaling(
+        gear_ratio=16, counts_per_rev=4096, wheel_radius=r, direction=-1, speed_unit="rpm"
+    )
     assert flipped.speed_to_raw(1.0).raw == -960.0
+    # an unresolved "auto" maps as CiA 402's default, counts/s
+    auto = AxisScaling(gear_ratio=16, counts_per_rev=4096, wheel_radius=r, direction=-1)
+    assert auto.speed_to_raw(1.0).raw == -65536.0
     # steering: gear 100:1, 4096 counts/rev, straight ahead at 1000 counts, mounted reversed;
     # +90 deg = 1/4 steering rev = 25 motor rev = 102400 counts -> 1000 - 102400
     st_ = AxisScaling(

@@ -472,9 +472,10 @@ class Cia402Drives(Drives):
         write(0x1016, 1, (cfg.master_node_id << 16) | cfg.consumer_ms)
         write(0x6007, 0, 3)  # lost communication -> quick stop
         write(0x605A, 0, 6)  # quick-stop ramp, stay in QUICK STOP ACTIVE
-        write(0x6083, 0, int(cfg.accel))
-        write(0x6084, 0, int(cfg.decel))
-        write(0x6085, 0, int(cfg.quick_stop_decel))
+        accel, decel, quick = cfg.ramps(ax.cfg, ax.kind)  # the axis' units, from wheel units
+        write(0x6083, 0, accel)
+        write(0x6084, 0, decel)
+        write(0x6085, 0, quick)
         if ax.kind == "steering":
             s = ax.cfg.scaling
             lo, hi = sorted((s.angle_to_raw(s.angle_min).raw, s.angle_to_raw(s.angle_max).raw))

@@ -4,14 +4,24 @@ heartbeat and watchdog times (frozen dataclasses, validated at construction; loa
 ``drives.FR.steering.node_id``).
 
 A node ID of 0 and the unit ``"auto"`` take the protocol's default layout (CiA 402: traction
-nodes 1, 3, 5, 7 and steering 2, 4, 6, 8, velocity in rpm and position in counts; ODrive:
-traction 0x10, 0x12, 0x14, 0x16 and steering 0x11, 0x13, 0x15, 0x17, rev/s and rev), so that
-changing ``protocol`` alone (``--drives``) gives a consistent plan.
+nodes 1, 3, 5, 7 and steering 2, 4, 6, 8, velocity in counts/s and position in counts;
+ODrive: traction 0x10, 0x12, 0x14, 0x16 and steering 0x11, 0x13, 0x15, 0x17, rev/s and rev),
+so that changing ``protocol`` alone (``--drives``) gives a consistent plan.
+
+CiA 402's target velocity 0x60FF and velocity actual value 0x606C are in the drive's
+velocity units, which are increments (encoder counts) per second unless the drive's factor
+group (0x6094-0x6096) or SI unit (0x60A9) says otherwise: hence counts/s for the generic
+drive of ``dbc/hilbridge-cia402.eds``. Hub drives that take whole rpm (ZLAC8015D-class) set
+``cia402_speed_unit = "rpm"`` (or an axis' ``speed_unit``); the resolution of 1 rpm at the
+motor (1.05 mm/s at the wheel with gear 10 and radius 0.1 m) costs tracking: the figures
+are in docs/drives.md.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 from hilbridge.core.validators import ParameterError, check_int, check_positive
 from hilbridge.drives.cia402_states import StartupParams
@@ -30,6 +40,21 @@ def _traction() -> AxisConfig:
 
 def _steering() -> AxisConfig:
     return AxisConfig(0, AxisScaling(gear_ratio=50.0, counts_per_rev=4096.0))
+
+
+_UINT32_MAX = 2**32 - 1
+
+
+def _ramps(cfg: DrivesConfig, axis: AxisConfig, kind: str) -> tuple[int, int, int]:
+    s = axis.scaling
+    # m/s^2 -> (velocity unit)/s, or rad/s^2 -> (position unit)/s^2
+    factor = abs(s.speed_factor if kind == "traction" else s.position_factor)
+
+    def raw(rate: float) -> int:
+        v = rate * factor
+        return round(v) if math.isfinite(v) and v <= _UINT32_MAX else _UINT32_MAX + 1
+
+    return raw(cfg.accel), raw(cfg.decel), raw(cfg.quick_stop_decel)
 
 
 @dataclass(frozen=True)
@@ -90,7 +115,13 @@ class DrivesConfig:
         The controller declares a drive lost when its heartbeat is this late (ms).
     accel, decel, quick_stop_decel : float
         Profile acceleration and deceleration 0x6083 / 0x6084 and quick stop deceleration
-        0x6085, in the drive's velocity unit per second.
+        0x6085 at the wheel: m/s^2 of a traction axis, rad/s^2 of a steering axis. Each
+        axis is written its own value in the drive's unit (velocity unit per second,
+        :meth:`ramps`), so a change of unit or gear keeps the physical ramp.
+    cia402_speed_unit : {"counts/s", "rpm"}
+        What a CiA 402 traction axis' ``speed_unit = "auto"`` is: counts/s, CiA 402's
+        velocity unit (increments/s) without a factor group; ``"rpm"`` for hub drives
+        that take whole rpm (ZLAC8015D-class). An axis' own ``speed_unit`` overrides it.
     cyclic : bool
         Cyclic synchronous modes (csv 9 / csp 8) instead of profile velocity 3 / position 1.
     homing_method : int
@@ -116,9 +147,10 @@ class DrivesConfig:
     drive_heartbeat_ms: int = 50
     consumer_ms: int = 150
     heartbeat_loss_ms: int = 150
-    accel: float = 6000.0
-    decel: float = 6000.0
-    quick_stop_decel: float = 10000.0
+    accel: float = 6.0
+    decel: float = 6.0
+    quick_stop_decel: float = 10.0
+    cia402_speed_unit: Literal["counts/s", "rpm"] = "counts/s"
     cyclic: bool = False
     homing_method: int = 0
     sdo_timeout: float = 0.3
@@ -154,6 +186,11 @@ class DrivesConfig:
             )
         for name in ("accel", "decel", "quick_stop_decel", "sdo_timeout"):
             check_positive(f"drives.{name}", getattr(self, name))
+        if self.cia402_speed_unit not in ("counts/s", "rpm"):
+            raise ParameterError(
+                "drives.cia402_speed_unit",
+                f"must be counts/s or rpm, got {self.cia402_speed_unit!r}",
+            )
         if not isinstance(self.cyclic, bool):
             raise ParameterError("drives.cyclic", f"must be a bool, got {self.cyclic!r}")
         check_int("drives.homing_method", self.homing_method, -128, 127)
@@ -181,7 +218,11 @@ class DrivesConfig:
                     raise ParameterError(f"{where}.node_id", f"node {node} is also {seen[node]}")
                 seen[node] = where
                 s = a.scaling
-                speed = s.speed_unit if s.speed_unit != "auto" else ("rev/s" if odrive else "rpm")
+                speed = (
+                    s.speed_unit
+                    if s.speed_unit != "auto"
+                    else ("rev/s" if odrive else self.cia402_speed_unit)
+                )
                 pos = (
                     s.position_unit
                     if s.position_unit != "auto"
@@ -197,10 +238,27 @@ class DrivesConfig:
                         f"{where}.scaling.{'speed_unit' if speed == 'rev/s' else 'position_unit'}",
                         "CiA 402 targets are integers: rpm or counts/s, and counts (or auto)",
                     )
-                out.append(
-                    (unit, kind, AxisConfig(node, replace(s, speed_unit=speed, position_unit=pos)))
-                )
+                resolved = AxisConfig(node, replace(s, speed_unit=speed, position_unit=pos))
+                if self.protocol == "cia402":
+                    for name, raw in zip(
+                        ("accel", "decel", "quick_stop_decel"),
+                        _ramps(self, resolved, kind),
+                        strict=True,
+                    ):
+                        if not 1 <= raw <= _UINT32_MAX:
+                            raise ParameterError(
+                                f"drives.{name}",
+                                f"{getattr(self, name)} is {raw} in the unit of {where} "
+                                f"(0x6083-0x6085 are UNSIGNED32 1..{_UINT32_MAX})",
+                            )
+                out.append((unit, kind, resolved))
         return out
+
+    def ramps(self, axis: AxisConfig, kind: str) -> tuple[int, int, int]:
+        """``accel``, ``decel``, ``quick_stop_decel`` of one resolved axis in its drive's
+        units (0x6083, 0x6084, 0x6085): velocity unit per second, eq. (1) / (2) of
+        :mod:`hilbridge.drives.units` applied to the rate (direction dropped)."""
+        return _ramps(self, axis, kind)
 
     @property
     def wheels(self) -> tuple[WheelConfig, ...]:

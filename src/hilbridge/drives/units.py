@@ -70,8 +70,8 @@ class AxisScaling:
         Wheel radius (m), traction only (> 0).
     speed_unit : {"auto", "rpm", "counts/s", "rev/s"}
         Raw velocity unit (traction). ``rpm`` and ``counts/s`` are integers, ``rev/s`` float;
-        ``auto``: the protocol's (CiA 402 rpm, ODrive rev/s), resolved by the drives config
-        (an unresolved ``auto`` maps as rpm).
+        ``auto``: the protocol's (CiA 402 counts/s, ODrive rev/s), resolved by the drives
+        config (an unresolved ``auto`` maps as counts/s).
     position_unit : {"auto", "counts", "rev"}
         Raw position unit (steering). ``counts`` is an integer, ``rev`` a float; ``auto``:
         CiA 402 counts, ODrive rev (an unresolved ``auto`` maps as counts).
@@ -121,9 +121,9 @@ class AxisScaling:
     def speed_factor(self) -> float:
         """Raw velocity units per m/s of wheel speed, eq. (1) (direction included)."""
         rev_s = self.direction * self.gear_ratio / (_TWO_PI * self.wheel_radius)
-        if self.speed_unit in ("rpm", "auto"):
+        if self.speed_unit == "rpm":
             return 60.0 * rev_s
-        if self.speed_unit == "counts/s":
+        if self.speed_unit in ("counts/s", "auto"):
             return self.counts_per_rev * rev_s
         return rev_s
 
