@@ -512,6 +512,17 @@ def test_another_runs_sidecar_is_refused_with_the_reason(tmp_path: Path) -> None
     assert "frames of ID" in str(check_sidecar(log_a, read_sidecar(d)).refused)
 
 
+def test_another_run_with_another_frame_count_is_named_another_run(tmp_path: Path) -> None:
+    """Two runs can record a frame or two more or less at their ends (a lockstep demo under
+    load: 2323 against 2325): frames that part early still say "another run", not a count."""
+    a, b = tmp_path / "a.blf", tmp_path / "b.blf"
+    msgs = sample_messages()
+    write(a, msgs)
+    write(b, [_zeroed(m) for m in msgs[:-2]])
+    reason = check_sidecar(read_log(a), read_sidecar(b)).refused
+    assert reason is not None and "SHA-256 differs" in reason and "another run" in reason
+
+
 def test_sidecar_of_another_schema_is_refused(tmp_path: Path) -> None:
     path = small_log(tmp_path / "run.blf")
     edit_sidecar(path, schema="hilbridge-runlog/99")

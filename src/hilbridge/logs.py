@@ -556,11 +556,12 @@ class SidecarCheck:
 def check_sidecar(contents: LogContents, sidecar: dict[str, Any] | None) -> SidecarCheck:
     """Check that ``sidecar`` describes the frames of ``contents`` (a log just read).
 
-    Refused: another schema; for a complete sidecar and a complete log, another frame
-    count or another number of frames of an ID; frames whose SHA-256 (:class:`FrameDigest`)
-    differs from the recorded one already in the first :data:`DIGEST_HEAD_FRAMES` (the
-    whole log when shorter), which is where two runs of other configurations, noise or
-    seeds part; a log cut short is checked on those first frames alone. A sidecar written
+    Refused: another schema; frames whose SHA-256 (:class:`FrameDigest`) differs from the
+    recorded one already in the first :data:`DIGEST_HEAD_FRAMES` (the whole log when
+    shorter), which is where two runs of other configurations, noise or seeds part (checked
+    first, since two runs can also record a few frames more or less at their ends); for a
+    complete sidecar and a complete log, another frame count or another number of frames of
+    an ID; a log cut short is checked on those first frames alone. A sidecar written
     before the digest was recorded is checked on the time span of its frames instead (a
     capture of a replay does not keep that: it needs ``--force``). Frames that differ only
     later give a warning: the same run, edited or corrupted after the recording.
@@ -577,8 +578,10 @@ def check_sidecar(contents: LogContents, sidecar: dict[str, Any] | None) -> Side
         f"the log's first {DIGEST_HEAD_FRAMES} frames are not the ones it records "
         "(SHA-256 differs): another run"
     )
+    if head_differs:  # checked before the counts: how many frames two runs record can differ
+        return SidecarCheck(another_run)
     if not (contents.complete and sidecar.get("complete") is True):
-        return SidecarCheck(another_run if head_differs else None)
+        return SidecarCheck(None)
     expected = sidecar.get("frames")
     if type(expected) is int and expected != len(contents.messages):
         return SidecarCheck(f"it records {expected} frames, the log holds {len(contents.messages)}")
