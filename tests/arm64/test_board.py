@@ -341,7 +341,12 @@ def test_restart_always_after_sigkill_with_drives_at_zero_in_between(
     t_ready = mono_to_real(board, after["ActiveEnterTimestampMonotonic"])
     assert t_kill < t_exec < t_ready
     t_zero = drives_stopped_at(frames, t_kill)
-    t_resume = first_motion_command(frames, t_kill)
+    # the new process's first motion command: a frame the killed one had queued can reach the
+    # bus a fraction of a millisecond after the kill (seen: 0.17 ms), so look after the exec
+    t_resume = first_motion_command(frames, t_exec)
+    # and the killed process commanded nothing after its death but what it had queued
+    late = [f.t for f in frames if t_kill + 0.05 < f.t < t_exec and f.can_id in WHEEL_CMD_IDS]
+    assert not late, f"wheel commands {[round(t - t_kill, 3) for t in late]} s after the SIGKILL"
     assert t_zero is not None, "the drives never reported zero speed after the SIGKILL"
     assert t_resume is not None, "the restarted controller never commanded motion"
     assert t_zero < t_resume
