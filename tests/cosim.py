@@ -54,24 +54,25 @@ class CoSim:
         self.run_controller()
 
 
-class RobotSideBus(can.BusABC):
-    """The robot's bus: stamps sent frames with simulated time; a receive lets time pass."""
+class ClockedBus(can.BusABC):
+    """A bus on a simulated clock: a receive that waits lets simulated time pass.
 
-    def __init__(self, inner: can.BusABC, sim: CoSim) -> None:
-        super().__init__(channel="cosim")
+    ``advance(dt)`` moves the simulation on by ``dt`` seconds when nothing is waiting.
+    """
+
+    def __init__(self, inner: can.BusABC, advance: Callable[[float], object], channel: str) -> None:
+        super().__init__(channel=channel)
         self.inner = inner
-        self.sim = sim
+        self.advance = advance
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        msg.timestamp = self.sim.clock.t
         self.inner.send(msg)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # (BusABC.recv would count the timeout in wall time)
-        self.sim.run_controller()
         msg = self.inner.recv(0.0)
         if msg is None and timeout:
-            self.sim.advance(timeout)
+            self.advance(timeout)
             msg = self.inner.recv(0.0)
         return msg
 
@@ -81,6 +82,22 @@ class RobotSideBus(can.BusABC):
     def shutdown(self) -> None:
         super().shutdown()
         self.inner.shutdown()
+
+
+class RobotSideBus(ClockedBus):
+    """The robot's bus: stamps sent frames with simulated time; a receive lets time pass."""
+
+    def __init__(self, inner: can.BusABC, sim: CoSim) -> None:
+        super().__init__(inner, sim.advance, channel="cosim")
+        self.sim = sim
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        msg.timestamp = self.sim.clock.t
+        self.inner.send(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        self.sim.run_controller()
+        return super().recv(timeout)
 
 
 class StampingBus(can.BusABC):

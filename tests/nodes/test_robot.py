@@ -9,6 +9,7 @@ from collections.abc import Callable
 
 import can
 import pytest
+from cosim import ClockedBus
 
 from hilbridge.codec import Codec, DriveUnit, WheelCommandFrame
 from hilbridge.nodes.robot import RobotNode
@@ -27,31 +28,9 @@ def test_robot_infinite_duration_runs_until_stop(make_bus: Callable[[], can.BusA
     assert robot.run(stop, duration=math.inf, on_period=on_period)["periods"] == 3
 
 
-class _StalledRobotBus(can.BusABC):
+def _stalled_robot_bus(inner: can.BusABC, clock: ManualClock) -> ClockedBus:
     """The robot's bus on a simulated clock: a receive that waits lets simulated time pass."""
-
-    def __init__(self, inner: can.BusABC, clock: ManualClock) -> None:
-        super().__init__(channel="stall")
-        self.inner = inner
-        self.clock = clock
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self.inner.send(msg)
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        # (BusABC.recv would count the timeout in wall time)
-        msg = self.inner.recv(0.0)
-        if msg is None and timeout:
-            self.clock.advance(timeout)
-            msg = self.inner.recv(0.0)
-        return msg
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), False
-
-    def shutdown(self) -> None:
-        super().shutdown()
-        self.inner.shutdown()
+    return ClockedBus(inner, clock.advance, channel="stall")
 
 
 def test_commands_queued_over_a_robot_stall_do_not_restart_the_drives(channel: str) -> None:
@@ -65,7 +44,7 @@ def test_commands_queued_over_a_robot_stall_do_not_restart_the_drives(channel: s
     clock = ManualClock(100.0)
     inner = open_bus(interface="virtual", channel=channel)
     c_bus = open_bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    r_bus = _StalledRobotBus(inner, clock)
+    r_bus = _stalled_robot_bus(inner, clock)
     try:
         robot = RobotNode(r_bus, clock=clock, rx_clock=clock, sleep=clock.advance, record=True)
         sender = Codec()
@@ -144,7 +123,7 @@ def test_stale_commands_on_the_wall_clock_of_the_bus(make_bus: Callable[[], can.
 def test_a_command_delayed_less_than_the_watchdog_counts_from_its_arrival(channel: str) -> None:
     """Queued over a short stall (15 ms, watchdog 30 ms): applied, its age from arrival."""
     clock = ManualClock(100.0)
-    r_bus = _StalledRobotBus(open_bus(interface="virtual", channel=channel), clock)
+    r_bus = _stalled_robot_bus(open_bus(interface="virtual", channel=channel), clock)
     c_bus = open_bus(interface="virtual", channel=channel, preserve_timestamps=True)
     try:
         robot = RobotNode(r_bus, clock=clock, rx_clock=clock, sleep=clock.advance, record=True)
