@@ -44,8 +44,29 @@ def test_ratios_are_against_the_same_noise_lockstep(bench: ModuleType) -> None:
 def test_one_run_reports_every_column(bench: ModuleType) -> None:
     row = bench.run_one("lockstep", "none", 1.0, 0, True, None, (0.5, 0.1))
     for key, _, _, _ in bench.COLUMNS:
-        assert key in row, key
+        assert key in row or key in bench.PARENT_COLUMNS, key
     assert row["rss_1min_mb"] is None and row["rss_end_mb"] > 0  # a 1 s run: no "at 1 min"
     assert row["safe_stops"] >= 0 and math.isfinite(row["tick_max_ms"])
     assert row["errors_from_outage"][0][0] == pytest.approx(0.5)
     assert "pause_max_ms" in row and row["pause_max_ms"] is None  # lockstep: no deadlines
+    assert row["pauses"] == []  # lockstep: no late wake-ups are recorded
+
+
+def test_a_pause_is_the_machines_only_when_a_probe_stall_overlaps_it(bench: ModuleType) -> None:
+    # the robot could not run over [t - late, t]; the probe over [tp - lp, tp]
+    stalls = [(100.0, 0.060), (200.0, 0.004)]
+    # overlapping a 60 ms stall, 50 ms long: the machine's
+    assert bench.attribute_pauses([(100.010, 0.050)], stalls) == (0.0, 1)
+    # the same pause 0.2 s later: no stall then, the run's own
+    assert bench.attribute_pauses([(100.300, 0.050)], stalls) == (pytest.approx(0.050), 0)
+    # a 4 ms probe stall does not explain a 30 ms pause (less than half as long)
+    assert bench.attribute_pauses([(200.001, 0.030)], stalls) == (pytest.approx(0.030), 0)
+    # just outside the 1 ms slack on either side
+    assert bench.attribute_pauses([(99.9385, 0.003)], stalls)[1] == 0  # ends before 99.94 - 1 ms
+    assert bench.attribute_pauses([(99.9395, 0.003)], stalls)[1] == 1
+    assert bench.attribute_pauses([(100.0115, 0.010)], stalls)[1] == 0  # starts after 100 + 1 ms
+    assert bench.attribute_pauses([(100.0105, 0.010)], stalls)[1] == 1
+    # the longest own pause of several, the explained one not counted in it
+    mixed = [(100.0, 0.055), (150.0, 0.008), (160.0, 0.012)]
+    assert bench.attribute_pauses(mixed, stalls) == (pytest.approx(0.012), 1)
+    assert bench.attribute_pauses([], stalls) == (0.0, 0)
