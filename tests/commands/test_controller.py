@@ -125,8 +125,9 @@ def test_apply_timing_huge_cpu_number_fails_soft() -> None:
         assert apply_timing(TimingParams(cpu_affinity=(2**70,)), pid=0) == []
 
 
+@pytest.mark.parametrize("protocol", ["odrive", "dbc"])
 def test_sigusr1_asks_a_running_controller_for_a_drive_recovery(
-    channel: str, capsys: pytest.CaptureFixture[str]
+    channel: str, capsys: pytest.CaptureFixture[str], protocol: str
 ) -> None:
     """Issue 12: recovery after a drive fault is explicit; for a running process, SIGUSR1.
     (No drives on the bus: nothing to recover, so the request is refused and counted.)"""
@@ -145,7 +146,7 @@ def test_sigusr1_asks_a_running_controller_for_a_drive_recovery(
     try:
         asker = threading.Thread(target=ask)
         asker.start()
-        argv = ["controller", "--realtime", "--drives", "odrive", "--duration", "1.0", "--json"]
+        argv = ["controller", "--realtime", "--drives", protocol, "--duration", "1.0", "--json"]
         assert main([*argv, "-i", "virtual", "-c", channel]) == 0
         asker.join()
         assert signal.getsignal(signal.SIGUSR1) is noop  # the command restored it

@@ -124,15 +124,19 @@ def test_dbc_backend_has_no_startup_and_names_its_frames() -> None:
     assert len(traffic) == 8 and traffic["DriveStatus_FL"].tick_divider == 2
     # feedback: none until a status arrives, then the status's values
     assert all(math.isnan(a.value) and not a.ready for a in drives.feedback())
-    drives.observe(DriveStatusFrame(DriveUnit.FR, 0.75, -0.125, True, False, False, False))
-    drives.observe(DriveStatusFrame(DriveUnit.RL, 0.0, 0.0, True, False, False, True))
+    drives.observe(DriveStatusFrame(DriveUnit.FR, 0.75, -0.125, True, False, False, False), 0.5)
+    drives.observe(DriveStatusFrame(DriveUnit.RL, 0.0, 0.0, True, False, False, True), 0.5)
     fb = {a.axis: a for a in drives.feedback()}
     assert len(fb) == 8
     assert fb["FR traction"].value == 0.75 and fb["FR steering"].value == -0.125
     assert fb["FR traction"].ready and fb["FR traction"].state == "enabled"
     assert not fb["RL steering"].ready and fb["RL steering"].state == "fault"
     drives.tick(1.0)
-    assert drives.poll_faults() == []  # our frames raise no drive fault (module docstring)
+    # (behaviour change, issue 12 item 4: a Fault bit is a drive fault; see test_dbc_faults.py)
+    assert [str(f) for f in drives.poll_faults()] == [
+        "RL drive unit: fault_bit: DriveStatus_RL Fault set"
+    ]
+    assert not drives.ready
 
 
 class _Spy(DbcDrives):

@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
             quiet_gc=quiet,
         )
         startup = time.perf_counter() - t_start
-        restore = _recovery_on_sigusr1(node) if node.drives.startup else None
+        restore = _recovery_on_sigusr1(node)  # every protocol: dbc's faults latch too
         quiet.start()  # start-up frozen; collections only after ticks from here
         try:
             summary = node.run(stop, duration=args.duration)

@@ -123,11 +123,14 @@ class Drives(ABC):
         send: Send,
         codec: Codec,
         saturated: Counter[str] | None = None,
+        period: float | None = None,
     ) -> Drives:
         """The backend of a node whose endpoint sends with ``send`` and decodes with ``codec``.
 
-        ``saturated``: the node's count of saturated signals. A protocol of its own needs
-        only ``send``; ``dbc`` sends the node's own DBC frames with the node's codec.
+        ``saturated``: the node's count of saturated signals; ``period``: the node's sensor
+        period (s; None: the default rate's). A protocol of its own needs only ``send``;
+        ``dbc`` sends the node's own DBC frames with the node's codec, and its drive units
+        report every ``HilTickDivider`` sensor periods.
         """
         return cls(config, send)
 
@@ -203,9 +206,10 @@ class Drives(ABC):
         """Faults wait for :meth:`poll_faults` (the node acts on them at once)."""
         return bool(self._faults)
 
-    def observe(self, frame: object) -> None:  # noqa: B027 - optional hook, a no-op by default
-        """A frame of the node's own DBC that the node does not act on itself (decoded by
-        the node's codec; ``dbc``: the ``DriveStatus`` frames)."""
+    def observe(self, frame: object, now: float) -> None:  # noqa: B027 - optional hook
+        """A frame of the node's own DBC that the node does not act on itself, received at
+        ``now`` (s; decoded by the node's codec; ``dbc``: the ``DriveStatus`` frames). A
+        no-op by default; a fault it finds waits in :attr:`faults_pending`."""
 
     def poll_faults(self) -> list[DriveFault]:
         """Faults since the last call, oldest first."""
@@ -321,10 +325,14 @@ def twin_class(name: str) -> type[DriveTwin]:
 
 
 def open_drives(
-    config: DrivesConfig, send: Send, codec: Codec, saturated: Counter[str] | None = None
+    config: DrivesConfig,
+    send: Send,
+    codec: Codec,
+    saturated: Counter[str] | None = None,
+    period: float | None = None,
 ) -> Drives:
     """The backend of ``config.protocol`` for a node (:meth:`Drives.for_node`)."""
-    return drives_class(config.protocol).for_node(config, send, codec, saturated)
+    return drives_class(config.protocol).for_node(config, send, codec, saturated, period)
 
 
 def finite(x: float) -> float:

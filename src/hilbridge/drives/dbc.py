@@ -5,16 +5,42 @@ Our own drive units (the virtual robot's, or firmware written to dbc/hilbridge.d
 counter, and report a ``DriveStatus`` frame every ``HilTickDivider`` ticks. They have no
 start-up to run: a unit follows the first command it receives, and its own watchdog stops
 the wheel when the commands stop (``core/drive.py``). So :class:`DbcDrives` is always
-ready, needs no service between set-points, and sends exactly the four command frames of a
-tick: those of the node's codec (its DBC, its E2E counters), through the codec's wheel
-command fast path (``Codec.encode_wheel``, tested against the generic path in
-tests/codec/test_codec_fast_paths.py).
+ready until a fault, needs no service between set-points, and sends exactly the four
+command frames of a tick: those of the node's codec (its DBC, its E2E counters), through
+the codec's wheel command fast path (``Codec.encode_wheel``, tested against the generic
+path in tests/codec/test_codec_fast_paths.py).
 
+Feedback and faults
+-------------------
 The ``DriveStatus`` frames are decoded by the node's codec (the node's counters, its
 real-time time base) and shown to the backend with :meth:`DbcDrives.observe`: they are the
-axes' :meth:`~DbcDrives.feedback`. They raise no :class:`~hilbridge.drives.base.DriveFault`:
-a status with ``Fault`` or ``Watchdog`` set is shown in the feedback, and the controller's
-safety table acts on the sensor as it always did for our frames.
+axes' :meth:`~DbcDrives.feedback`, and they raise a
+:class:`~hilbridge.drives.base.DriveFault` (the controller then goes to SAFE_STOP, latched
+until an explicit, rate-limited recovery, and quick-stops every wheel):
+
+* ``fault_bit``: a status with ``Fault`` set and ``Watchdog`` clear, at once, in any state
+  (our units set ``Fault`` together with ``Watchdog`` for a watchdog trip: that one is the
+  watchdog's, below);
+* ``watchdog``: a status with ``Watchdog`` set while the controller drives the wheels (its
+  last command had no brake: TRACKING, or DEGRADED coasting), from a wheel that has
+  *acknowledged* the controller's commands: it reported ``Watchdog`` clear after this
+  backend's first command. The start-up rule: a robot whose units tripped their watchdogs
+  before this controller started (a restarted controller, a robot left powered) reports
+  ``Watchdog`` set until the first commands arrive, and some statuses sent before they
+  arrived are received after the controller began tracking; those do not count. Nor does a
+  trip while the controller brakes (SAFE_STOP, INIT, exit): the wheels are being stopped
+  anyway, and a bus that was off (whose commands could not be sent) must not latch a drive
+  fault on top of its own SAFE_STOP;
+* ``heartbeat``: while the controller drives the wheels, a wheel whose last status is
+  older than :attr:`DbcDrives.status_timeout` = ``drives.heartbeat_loss_ms``, at least
+  3 status periods (``HilTickDivider`` sensor periods each). Checked at every command,
+  counted from the first status of any wheel (a node that never received a status, e.g. a
+  bench without drive units, is not timed out).
+
+Every fault is raised once per wheel until :meth:`DbcDrives.recover`; a fault still present
+then faults again (never a silent re-enable: a wheel that acknowledged once stays armed). The
+checks run in :meth:`~DbcDrives.observe` and :meth:`~DbcDrives.command`, both called on the
+received frames and the ticks, so a re-run of a capture makes the same decisions.
 """
 
 from __future__ import annotations
@@ -26,6 +52,7 @@ from collections.abc import Sequence
 import can
 
 from hilbridge.codec import Codec, DriveStatusFrame
+from hilbridge.core.params import ControllerParams
 from hilbridge.drives.base import AxisFeedback, Drives, Send, Traffic
 from hilbridge.drives.config import UNITS, DrivesConfig
 from hilbridge.idplan import IdUse
@@ -34,6 +61,8 @@ __all__ = ["DRIVE_MESSAGES", "DbcDrives"]
 
 #: name prefixes of the DBC messages that are this backend's (the plan's drive frames)
 DRIVE_MESSAGES = ("WheelCmd_", "DriveStatus_")
+#: the status timeout is at least this many status periods (one late status is no loss)
+MIN_STATUS_PERIODS = 3
 
 
 def _state(frame: DriveStatusFrame | None) -> str:
@@ -53,7 +82,7 @@ class DbcDrives(Drives):
     ----------
     config : DrivesConfig
         ``protocol = "dbc"``; the node IDs and scaling of the other protocols are not used
-        (our frames carry wheel units).
+        (our frames carry wheel units). ``heartbeat_loss_ms``: the status timeout.
     send : callable
         Sends one ``can.Message`` through the node's endpoint.
     codec : Codec, optional
@@ -61,6 +90,9 @@ class DbcDrives(Drives):
         counters, of the node.
     saturated : collections.Counter, optional
         The node's count of saturated signals (``Endpoint.saturated``), by signal name.
+    period : float, optional
+        The node's sensor period (s; default: the default rate's): a status comes every
+        ``HilTickDivider`` periods.
     """
 
     name = "dbc"
@@ -73,6 +105,7 @@ class DbcDrives(Drives):
         send: Send,
         codec: Codec | None = None,
         saturated: Counter[str] | None = None,
+        period: float | None = None,
     ) -> None:
         super().__init__(config, send)
         self.codec = codec if codec is not None else Codec()
@@ -80,6 +113,18 @@ class DbcDrives(Drives):
         self._encode = self.codec.encode_wheel
         self._status: list[DriveStatusFrame | None] = [None] * len(UNITS)
         self._angles = [0.0] * len(UNITS)  # last commanded (quick stop holds them)
+        if period is None:
+            period = 1.0 / ControllerParams().rate_hz
+        info = next(m for m in self.codec.message_info() if m.name == "DriveStatus_FL")
+        every = info.tick_divider * period if info.tick_divider else info.cycle_time_ms / 1e3
+        #: a wheel's status older than this (s) while driving is a lost drive unit
+        self.status_timeout = max(config.heartbeat_loss, MIN_STATUS_PERIODS * every)
+        self._seen = [-math.inf] * len(UNITS)  # time of each wheel's last status
+        self._first: float | None = None  # time of the first status of any wheel
+        self._commanded = False  # this backend has sent a command
+        self._driving = False  # its last command had no brake
+        self._acked = [False] * len(UNITS)  # Watchdog clear seen after the first command
+        self._faulted = [False] * len(UNITS)  # a fault raised, until recover()
 
     @classmethod
     def for_node(
@@ -88,8 +133,9 @@ class DbcDrives(Drives):
         send: Send,
         codec: Codec,
         saturated: Counter[str] | None = None,
+        period: float | None = None,
     ) -> Drives:
-        return cls(config, send, codec, saturated)
+        return cls(config, send, codec, saturated, period)
 
     def receive_ids(self) -> frozenset[int]:
         # DriveStatus frames are the node's codec's to decode (see observe)
@@ -98,16 +144,48 @@ class DbcDrives(Drives):
     def handle(self, msg: can.Message, now: float) -> bool:
         return False
 
-    def observe(self, frame: object) -> None:
-        if isinstance(frame, DriveStatusFrame):
-            self._status[int(frame.unit)] = frame
+    def observe(self, frame: object, now: float) -> None:
+        """A ``DriveStatus`` frame received at ``now`` (s): feedback, and its faults (see
+        the module docstring)."""
+        if not isinstance(frame, DriveStatusFrame):
+            return
+        u = int(frame.unit)
+        self._status[u] = frame
+        self._seen[u] = now
+        if self._first is None:
+            self._first = now
+        if frame.watchdog:
+            if self._driving and self._acked[u] and not self._faulted[u]:
+                self._raise(now, u, "watchdog", "Watchdog set while driving: commands lost")
+        elif frame.fault:
+            if not self._faulted[u]:
+                self._raise(now, u, "fault_bit", "Fault set")
+        elif self._commanded:
+            self._acked[u] = True
+
+    def _raise(self, now: float, unit: int, kind: str, detail: str) -> None:
+        self._faulted[unit] = True
+        self._fault(now, f"{UNITS[unit]} drive unit", kind, f"DriveStatus_{UNITS[unit]} {detail}")
+
+    def _check_lost(self, now: float) -> None:
+        first = self._first
+        if first is None:
+            return
+        limit = self.status_timeout
+        for u, seen in enumerate(self._seen):
+            age = now - (seen if seen > first else first)
+            if age > limit * (1.0 + 1e-9) and not self._faulted[u]:
+                self._raise(now, u, "heartbeat", f"missing for {age * 1e3:.0f} ms")
 
     def tick(self, now: float) -> None:
-        """Nothing to do: our units need no start-up, heartbeat or timeout of ours."""
+        """Nothing to do: no start-up, and the status checks run on the statuses and the
+        commands (:meth:`observe`, :meth:`command`)."""
 
     def command(
         self, now: float, wheels: Sequence[tuple[float, float]], brake: bool = False
     ) -> None:
+        if not brake and self._first is not None:
+            self._check_lost(now)  # the units must be alive to be driven
         # four per tick: Endpoint.send's bookkeeping inlined over the codec's fast path
         encode, send, saturated, angles = self._encode, self.send, self.saturated, self._angles
         for unit, (speed, angle) in enumerate(wheels):
@@ -116,6 +194,8 @@ class DbcDrives(Drives):
                 saturated.update(sat)
             send(msg)
             angles[unit] = angle
+        self._commanded = True
+        self._driving = not brake
 
     def quick_stop(self, now: float) -> None:
         """Zero speed with the brake flag, steering held at the last commanded angles."""
@@ -123,7 +203,8 @@ class DbcDrives(Drives):
 
     @property
     def ready(self) -> bool:
-        return True
+        """No fault raised since the last :meth:`recover` (no start-up to wait for)."""
+        return not any(self._faulted)
 
     def feedback(self) -> list[AxisFeedback]:
         out = []
@@ -137,7 +218,10 @@ class DbcDrives(Drives):
         return out
 
     def recover(self, now: float) -> None:
-        """Nothing to restart (no start-up)."""
+        """Clear the raised faults (nothing to restart): a fault still present is raised
+        again at the wheel's next status, or command. A wheel that has acknowledged the
+        commands once stays so: its watchdog still set after a recovery is a trip."""
+        self._faulted = [False] * len(UNITS)
 
     def setpoint_ids(self) -> dict[int, tuple[int, str]]:
         return {fid: (int(u), f"WheelCmd_{u.name}") for u, fid in self.codec.command_ids.items()}

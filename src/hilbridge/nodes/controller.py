@@ -240,9 +240,12 @@ class ControllerNode:
             self.endpoint.send_message,
             self.codec,
             self.endpoint.saturated,
+            self.period,
         )
         self._drives_serviced = -math.inf  # wall time of the last _service_drives (real time)
-        self._drive_every = self.drives.service_interval  # inf: never serviced
+        # inf: not serviced by the loop, but after a tick or a frame that left work for it
+        self._drive_every = self.drives.service_interval
+        self._serve_on_tick = self._drive_every == math.inf
         self._recovery_asked = False  # request_drive_recovery: for the next drive service
         self._drive_ids = self.drives.receive_ids()
         self._command = self.drives.command
@@ -390,6 +393,12 @@ class ControllerNode:
             ),
             action is Action.STOP,
         )
+        if self._serve_on_tick and (
+            self._recovery_asked or self.drives.faults_pending or self.safety.drive_latched
+        ):
+            # a backend the loop does not service: its faults (found on the commands) and
+            # the recovery (asked, or due by policy) after the tick
+            self._service_drives()
 
     def _service_drives(self) -> None:
         """Drive start-up and timeouts; their faults and readiness into the safety table."""
@@ -653,6 +662,8 @@ class ControllerNode:
                 self._drives_serviced = now
                 self._service_drives()
             wait = min(wait, max(0.0, self._drives_serviced + every - now))
+        elif self._recovery_asked:
+            self._service_drives()  # (asked from outside the loop: also with no tick)
         msg = self.endpoint.recv_message(wait)
         if self.endpoint.down:
             # the bus failed (the monitor is in SAFE_STOP): do not spin on it; reopening is
@@ -737,7 +748,9 @@ class ControllerNode:
                 )
         else:
             self.other_frames += 1
-            self.drives.observe(item)
+            self.drives.observe(item, self._drives_now() if event is None else event)
+            if self.drives.faults_pending:
+                self._service_drives()  # at once: SAFE_STOP, and the quick stop
 
     def run(
         self,
