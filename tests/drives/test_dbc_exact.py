@@ -1,0 +1,97 @@
+"""The ``dbc`` backend field by field (issue 16): its bus plan read from dbc/hilbridge.dbc by
+cantools, its feedback states, its defaults (no brake unless asked, straight wheels before
+the first command), its own saturation count."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+
+import can
+import cantools
+
+from hilbridge.codec import Codec, DriveStatusFrame, DriveUnit, WheelCommandFrame
+from hilbridge.drives.base import Traffic
+from hilbridge.drives.config import DrivesConfig
+from hilbridge.drives.dbc import DbcDrives
+
+DBC = Path(__file__).resolve().parents[2] / "dbc" / "hilbridge.dbc"
+
+
+def _decoded(sent: list[can.Message]) -> list[WheelCommandFrame]:
+    robot = Codec()
+    robot.reset_counters()
+    frames = [robot.decode(m) for m in sent]
+    assert all(isinstance(f, WheelCommandFrame) for f in frames), frames
+    return frames  # type: ignore[return-value]
+
+
+def test_traffic_is_the_dbcs_drive_frames() -> None:
+    db = cantools.database.load_file(str(DBC), strict=True)
+    want = []
+    for m in sorted(db.messages, key=lambda m: m.frame_id):
+        if m.name.startswith(("WheelCmd_", "DriveStatus_")):
+            attrs = m.dbc.attributes
+            divider = int(attrs["HilTickDivider"].value) if "HilTickDivider" in attrs else 0
+            cycle = m.cycle_time or 0
+            want.append(Traffic(m.name, m.frame_id, m.length, cycle, divider, m.is_extended_frame))
+    assert len(want) == 8 and {t.frame_id for t in want} == {
+        *range(0x101, 0x105),
+        *range(0x120, 0x124),
+    }
+    d = DbcDrives(DrivesConfig(), lambda m: None)
+    assert d.traffic(100.0) == want
+    assert [t.cycle_time_ms for t in want] == [10] * 4 + [20] * 4  # the DBC's GenMsgCycleTime
+
+
+def test_config_and_handle() -> None:
+    cfg = DrivesConfig()
+    codec = Codec()
+    for d in (DbcDrives(cfg, lambda m: None), DbcDrives.for_node(cfg, lambda m: None, codec)):
+        assert d.config is cfg
+        # nothing of ours to take: DriveStatus frames are the node's codec's (observe)
+        msg = can.Message(arbitration_id=0x120, data=bytes(5), is_extended_id=False)
+        assert d.handle(msg, 0.0) is False
+    assert DbcDrives.for_node(cfg, lambda m: None, codec).codec is codec  # type: ignore[attr-defined]
+
+
+def test_no_brake_unless_asked_and_straight_wheels_before_any_command() -> None:
+    sent: list[can.Message] = []
+    d = DbcDrives(DrivesConfig(), sent.append)
+    d.quick_stop(0.0)  # before any command: speed 0, brake, wheels straight (0 rad)
+    assert [(f.speed, f.angle, f.brake) for f in _decoded(sent)] == [(0.0, 0.0, True)] * 4
+    sent.clear()
+    d.command(0.01, [(0.5, 0.25)] * 4)  # brake not given: released
+    assert [(f.speed, f.angle, f.brake) for f in _decoded(sent)] == [(0.5, 0.25, False)] * 4
+
+
+def test_saturation_counted_without_a_node_counter() -> None:
+    sent: list[can.Message] = []
+    d = DbcDrives(DrivesConfig(), sent.append)
+    d.command(0.0, [(99.0, 0.0), (0.0, 0.0), (0.0, 9.0), (0.0, 0.0)])
+    assert isinstance(d.saturated, Counter) and sum(d.saturated.values()) == 2
+    assert len(sent) == 4
+
+
+def test_feedback_states_of_each_status() -> None:
+    d = DbcDrives(DrivesConfig(), lambda m: None)
+    assert {a.state for a in d.feedback()} == {"no status"}
+    d.observe(DriveStatusFrame(DriveUnit.FL, 0.5, 0.125, True, False, False, False), 0.0)
+    d.observe(DriveStatusFrame(DriveUnit.FR, 0.0, 0.0, False, False, False, False), 0.0)
+    d.observe(DriveStatusFrame(DriveUnit.RL, 0.0, 0.0, False, True, False, False), 0.0)
+    d.observe(DriveStatusFrame(DriveUnit.RR, 0.0, 0.0, True, True, False, True), 0.0)
+    d.observe("not a status frame", 0.0)  # other frames are ignored
+    got = [(a.axis, a.ready, a.state) for a in d.feedback()]
+    assert got == [
+        ("FL traction", True, "enabled"),
+        ("FL steering", True, "enabled"),
+        ("FR traction", False, "disabled"),
+        ("FR steering", False, "disabled"),
+        ("RL traction", False, "watchdog"),
+        ("RL steering", False, "watchdog"),
+        ("RR traction", False, "fault"),  # fault before watchdog
+        ("RR steering", False, "fault"),
+    ]
+    assert [a.value for a in d.feedback()[:2]] == [0.5, 0.125]
+    assert not math.isnan(d.feedback()[2].value)
