@@ -583,3 +583,16 @@ def test_twin_inject() -> None:
     assert twin.setpoint(2)[0] == 0.0
     with pytest.raises(ValueError, match="inject: ODrive has no fault 'emcy'"):
         twin.inject("emcy", "RR")
+
+
+def test_twin_holds_the_angle_on_a_non_finite_position_setpoint() -> None:
+    """A Set_Input_Pos whose float is NaN (a bad frame; the controller never sends one) must
+    not reach the wheel model as a NaN angle: the steering holds where it is."""
+    twin, _, models = _twin()
+    for n in NODES[:2]:
+        twin.handle(_state_req(n, CLOSED), 0.0)
+    models[0].angle = 0.2
+    twin.handle(_msg(0x11, 0x00C, struct.pack("<fhh", math.nan, 0, 0)), 0.0)
+    assert twin.setpoint(0) == (0.0, 0.2, True)
+    twin.tick(0.0)
+    assert models[0].cmd_angle == pytest.approx(0.2) and models[0].invalid_commands == 0

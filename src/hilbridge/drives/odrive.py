@@ -366,6 +366,8 @@ class OdriveTwin(DriveTwin):
                 angle = s.cfg.scaling.raw_to_angle(s.input)
             else:
                 angle = m.angle
+            if not math.isfinite(angle):  # a NaN Set_Input_Pos: held, as setpoint() does
+                angle = m.angle
             m.command(
                 now, speed, angle, enable=closed and s.state == AXIS_STATE_CLOSED_LOOP_CONTROL
             )
