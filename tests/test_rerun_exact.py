@@ -8,6 +8,7 @@ built here by a controller node fed frame by frame (no robot process, no clock).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import can
@@ -320,3 +321,191 @@ def test_a_changed_command_is_one_mismatch_with_its_signals_and_rms() -> None:
     assert res.reasons == {"the log's command differs": 1}
     assert first.got_signals is not None and first.got_signals["speed"] == frame.speed
     assert first.expected_signals == {"rejected": "crc", "detail": first.expected_signals["detail"]}
+
+
+def _with_speed(m: can.Message, speed: float) -> can.Message:
+    """The same command frame with another speed, CRC and counter as the node sent them."""
+    from hilbridge.codec import WheelCommandFrame
+
+    reader = Codec()
+    reader.reset_counters()
+    f = reader.decode(m)
+    assert isinstance(f, WheelCommandFrame)
+    enc = Codec().encode(
+        WheelCommandFrame(f.unit, speed, f.angle, f.enable, f.brake), counter=f.counter
+    )
+    return _msg(m.arbitration_id, bytes(enc.message.data), rx=True, t=m.timestamp)
+
+
+def test_rms_of_the_decoded_differences_per_wheel() -> None:
+    """Open loop: RMS over the compared frames of that wheel, from the decoded values."""
+    log = record(6)
+    cmds = command_indices(log)
+    fl = [
+        i
+        for i in cmds
+        if log[i].arbitration_id == Codec().command_ids[next(iter(Codec().command_ids))]
+    ]
+    assert len(fl) == 6
+    reader = Codec()
+    reader.reset_counters()
+    speeds = []
+    for i, dv in zip(fl[1:3], (0.25, -0.5), strict=True):
+        reader.reset_counters()
+        v = reader.decode(log[i]).speed  # type: ignore[union-attr]
+        speeds.append(v)
+        log[i] = _with_speed(log[i], v + dv)
+    res = rerun(log, lockstep_setup())
+    assert res.mismatches == 2 and res.commands == 24
+    want = math.sqrt((0.25**2 + 0.5**2) / 6)  # 6 FL frames compared
+    assert res.rms["FL"]["speed"] == pytest.approx(want, abs=2e-3)
+    assert res.rms["FL"]["angle"] == 0.0
+    assert all(res.rms[w] == {"speed": 0.0, "angle": 0.0} for w in ("FR", "RL", "RR"))
+    # the later difference is one the first explains
+    assert list(res.reasons) == [
+        "the log's command differs",
+        "follows the difference at tick 1 (the state diverged there)",
+    ]
+    assert [d.tick for d in res.mismatch_list] == [1, 2]
+
+
+def test_a_log_without_commands_has_no_rms() -> None:
+    log = [m for m in record(4) if m.arbitration_id == Codec().position_id]
+    res = rerun(log, lockstep_setup())
+    assert res.recorded == 0 and res.bit_exact == 1.0 and res.commands == 0
+    assert all(math.isnan(v["speed"]) and math.isnan(v["angle"]) for v in res.rms.values())
+    # every produced command but the last tick's is "produced, not in the log"
+    assert res.trailing == 4 and res.mismatches == 12
+    assert res.reasons == {
+        "produced by the re-run, not in the log": 1,
+        "follows the difference at tick 0 (the state diverged there)": 11,
+    }
+    first = res.first_mismatch
+    assert first is not None and first.log_index == -1 and first.expected is None
+    assert math.isnan(first.timestamp)
+
+
+def test_a_recorded_group_nobody_asked_for_is_a_timer_tick() -> None:
+    """Lockstep: commands with nothing queued: the node's timer ticked (sensor late)."""
+    log = record(8)
+    cmds = command_indices(log)
+    group = cmds[12:16]  # tick 3's four commands, recorded once more after tick 3
+    extra = [*log[: group[-1] + 1], *(log[i] for i in group), *log[group[-1] + 1 :]]
+    res = rerun(extra, lockstep_setup())
+    assert res.timer_ticks == 1
+    assert res.mismatches > 0 and res.recorded == 36
+
+
+def test_the_exit_brake_is_matched_as_such() -> None:
+    log = record(5, exit_brake=True)
+    res = rerun(log, lockstep_setup())
+    assert res.exit_brake and res.mismatches == 0 and res.ticks == 6 and res.timer_ticks == 0
+    # an exit brake that differs (another speed than zero): a mismatch, still the exit
+    last = command_indices(log)[-1]
+    log[last] = _with_speed(log[last], 0.5)
+    res = rerun(log, lockstep_setup())
+    assert res.exit_brake and res.mismatches == 1
+
+
+def test_tick_times_one_per_input_that_made_a_tick() -> None:
+    log = record(5)
+    log.append(_msg(0x7FF, b"\x00", rx=True, t=1.0))  # an input that makes no tick
+    times: list[float] = []
+    rerun(log, lockstep_setup(), tick_times=times)
+    assert len(times) == 5 and all(t >= 0.0 for t in times)
+
+
+def test_mismatches_listed_up_to_the_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    import hilbridge.rerun as rerun_module
+
+    monkeypatch.setattr(rerun_module, "MAX_LISTED", 3)
+    log = record(6)
+    res = rerun(log, RerunSetup(ControllerParams(controller="pid"), SafetyParams(), True, "t"))
+    assert res.mismatches > 3 and len(res.mismatch_list) == 3
+    assert res.first_mismatch == res.mismatch_list[0]
+    assert sum(res.reasons.values()) == res.mismatches
+
+
+def test_a_real_time_log_reruns_in_real_time() -> None:
+    log = record(6, lockstep=False)
+    rt = RerunSetup(ControllerParams(), SafetyParams(), lockstep=False, source="t")
+    res = rerun(log, rt)
+    assert res.mismatches == 0 and res.matched == 24 and res.reconstructed == []
+
+
+# -- the timing of a capture --------------------------------------------------------------
+
+
+def _capture(n: int, spacing: float, answer: float) -> list[can.Message]:
+    """n position frames ``spacing`` apart, each answered ``answer`` s later by a command."""
+    codec = Codec()
+    cmd = next(iter(codec.command_ids.values()))
+    out = []
+    for k in range(n):
+        pos = codec.encode(PositionFrame(*_xy(k)), counter=k % 16).message
+        out.append(_msg(pos.arbitration_id, bytes(pos.data), rx=True, t=k * spacing))
+        out.append(_msg(cmd, bytes([k % 256]) * 8, rx=False, t=k * spacing + answer))
+    return out
+
+
+def test_decide_timing_real_time_sensor_on_a_clock() -> None:
+    from hilbridge.rerun import decide_timing
+
+    d = decide_timing(_capture(20, PERIOD, 0.002), PERIOD)
+    assert (d.mode, d.source, d.rate_hz) == ("realtime", "auto", None)
+    assert d.evidence == (
+        "positions every 10.00 ms (median; 0.0 % off a whole number of that), the bus idle "
+        "80 % of the time after the answers: a sensor on a clock"
+    )
+
+
+def test_decide_timing_lockstep_faster_than_the_sensor() -> None:
+    from hilbridge.rerun import decide_timing
+
+    d = decide_timing(_capture(20, 0.004, 0.0039), PERIOD)
+    assert (d.mode, d.rate_hz) == ("lockstep", None)
+    assert d.evidence.endswith(": faster than the 10 ms sensor")
+    assert d.evidence.startswith("positions every 4.00 ms")
+
+
+def test_decide_timing_lockstep_paced_by_the_machine() -> None:
+    """A period apart (a slow machine) but the next frame right after each answer."""
+    from hilbridge.rerun import decide_timing
+
+    d = decide_timing(_capture(20, PERIOD, 0.0099), PERIOD)
+    assert d.mode == "lockstep" and d.evidence.endswith(": paced by the machine")
+    assert "the bus idle 1 % of the time" in d.evidence
+
+
+def test_decide_timing_another_rate() -> None:
+    from hilbridge.rerun import decide_timing
+
+    d = decide_timing(_capture(20, 0.05, 0.002), PERIOD)
+    assert d.mode == "realtime" and d.rate_hz == 20.0
+    assert "; a 20 Hz sensor, not the configured 100 Hz: a sensor on a clock" in d.evidence
+
+
+def test_decide_timing_too_few_or_no_time() -> None:
+    from hilbridge.rerun import decide_timing
+
+    d = decide_timing(_capture(9, PERIOD, 0.002), PERIOD)
+    assert d == TimingDecision("realtime", "auto", None, "only 9 position frames")
+    d = decide_timing(_capture(12, 0.0, 0.0), PERIOD)
+    assert d == TimingDecision("lockstep", "auto", None, "positions without time between them")
+
+
+def test_decide_timing_without_answers_judges_the_spacing() -> None:
+    from hilbridge.rerun import decide_timing
+
+    pos_only = [m for m in _capture(20, PERIOD, 0.002) if m.arbitration_id == Codec().position_id]
+    d = decide_timing(pos_only, PERIOD)
+    assert d.mode == "realtime" and "idle nan %" in d.evidence
+
+
+def test_sensor_rate_median_and_rounding() -> None:
+    from hilbridge.rerun import sensor_rate
+
+    assert sensor_rate(_capture(11, 0.05, 0.002)) == 20.0
+    assert sensor_rate(_capture(10, 0.05, 0.002)) is None  # 9 pairs
+    assert sensor_rate(_capture(12, 1 / 33.3, 0.002)) == 33.0  # 0.9 % off a whole number
+    assert sensor_rate(_capture(12, 1 / 10.5, 0.002)) == pytest.approx(10.5)  # 4.8 % off

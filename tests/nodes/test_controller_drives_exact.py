@@ -12,6 +12,7 @@ lockstep runs are in tests/nodes/test_controller_drives.py.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -260,7 +261,9 @@ def test_drives_no_longer_ready_is_a_drive_fault(rig: Callable[..., Rig]) -> Non
     assert stop.to_state is ControllerState.SAFE_STOP and stop.reason == "drive: drives not ready"
 
 
-def test_recovery_is_rate_limited_and_restarts_the_drives(rig: Callable[..., Rig]) -> None:
+def test_recovery_is_rate_limited_and_restarts_the_drives(
+    rig: Callable[..., Rig], caplog: pytest.LogCaptureFixture
+) -> None:
     sp = SafetyParams(drive_recovery_interval=1.0)
     r = rig(lockstep=False, safety=sp)
     r.ready()
@@ -271,7 +274,11 @@ def test_recovery_is_rate_limited_and_restarts_the_drives(rig: Callable[..., Rig
     assert r.node.recover_drives() is False
     assert r.drives.named("recover") == [] and r.node.safety.recoveries_refused == 1
     r.clock.t = 1.5  # 1 s after the fault: granted
-    assert r.node.recover_drives() is True
+    with caplog.at_level("WARNING", logger="hilbridge.nodes.controller"):
+        assert r.node.recover_drives() is True
+    assert [m.getMessage() for m in caplog.records] == [
+        "controller: drive recovery requested at 1.500 s"  # the journal says when
+    ]
     assert r.drives.named("recover") == [("recover", pytest.approx(1.5))]
     assert not r.node.safety.drive_latched
     s = r.node.summary()["drives"]
@@ -362,3 +369,108 @@ def test_init_heartbeat_once_the_drives_are_ready(rig: Callable[..., Rig]) -> No
     r.node.on_timer()
     reader = Codec()
     assert any(isinstance(reader.decode(m), HeartbeatFrame) for m in r.sent)
+
+
+class LoopFreeDrives(FakeDrives):
+    """A backend the loop does not service (``service_interval`` inf, as ``dbc``): its
+    faults are found on the commands it sends and on the frames it observes."""
+
+    startup = False
+    service_interval = math.inf
+
+    def __init__(self, config: DrivesConfig, send: Callable[[can.Message], None]) -> None:
+        super().__init__(config, send)
+        self.is_ready = True
+        self.fail_next_command = False
+        self.observed: list[tuple[object, float]] = []
+
+    def command(
+        self, now: float, wheels: Sequence[tuple[float, float]], brake: bool = False
+    ) -> None:
+        super().command(now, wheels, brake)
+        if self.fail_next_command:
+            self.fail_next_command = False
+            self._fault(now, "FR drive unit", "watchdog", "tripped")
+
+    def observe(self, frame: object, now: float) -> None:
+        self.observed.append((frame, now))
+        if getattr(frame, "fault", False):
+            self._fault(now, "RL drive unit", "fault_bit", "set")
+
+
+@pytest.fixture
+def loop_free(
+    make_bus: Callable[[], can.BusABC], monkeypatch: pytest.MonkeyPatch
+) -> Iterator[Callable[..., Rig]]:
+    def fake_open(
+        config: DrivesConfig, send: Any, codec: Codec, saturated: Any = None, period: Any = None
+    ) -> Drives:
+        return LoopFreeDrives(config, send)
+
+    monkeypatch.setattr(controller_module, "open_drives", fake_open)
+
+    def make(**kw: Any) -> Rig:
+        return Rig(make_bus(), **kw)
+
+    yield make
+
+
+def test_a_loop_free_backend_is_never_ticked_by_poll(loop_free: Callable[..., Rig]) -> None:
+    r = loop_free(lockstep=False)
+    for t in (0.0, 0.01, 0.02):
+        r.clock.t = t
+        r.node.poll(0.0)
+    assert r.drives.named("tick") == []
+
+
+def test_a_fault_found_on_the_commands_stops_after_that_tick(
+    loop_free: Callable[..., Rig],
+) -> None:
+    r = loop_free(lockstep=True)
+    for k in range(3):
+        r.position(k)
+    assert r.drives.named("tick") == []  # nothing to do: not serviced
+    r.drives.fail_next_command = True
+    r.position(3)
+    assert r.node.state is ControllerState.SAFE_STOP
+    assert r.node.safety.transitions[-1].reason == "drive: FR drive unit: watchdog: tripped"
+    assert r.drives.named("quick_stop") == [("quick_stop", pytest.approx(3 * PERIOD))]
+    # latched: serviced after every tick (a recovery may come due)
+    n = len(r.drives.named("tick"))
+    r.position(4)
+    assert len(r.drives.named("tick")) == n + 1
+
+
+def test_a_fault_seen_in_an_observed_frame_stops_at_once(loop_free: Callable[..., Rig]) -> None:
+    from hilbridge.codec import DriveStatusFrame, DriveUnit
+
+    r = loop_free(lockstep=False)
+    for k in range(3):
+        r.position(k, at=k * PERIOD)
+    ok = DriveStatusFrame(DriveUnit.RL, 0.0, 0.0, True, False, False, False)
+    bad = DriveStatusFrame(DriveUnit.RL, 0.0, 0.0, True, False, False, True)
+    r.clock.t = 0.025
+    r.node.handle(r.robot.encode(ok).message)
+    assert r.node.state is ControllerState.TRACKING and r.drives.named("tick") == []
+    r.clock.t = 0.027
+    r.node.handle(r.robot.encode(bad).message)
+    assert [now for _, now in r.drives.observed] == [pytest.approx(0.025), pytest.approx(0.027)]
+    assert r.node.state is ControllerState.SAFE_STOP
+    assert r.node.safety.transitions[-1].t == pytest.approx(0.027)
+    assert r.drives.named("quick_stop") == [("quick_stop", pytest.approx(0.027))]
+
+
+def test_a_recovery_asked_of_a_loop_free_backend_is_served_by_poll(
+    loop_free: Callable[..., Rig],
+) -> None:
+    sp = SafetyParams(drive_recovery_interval=1.0)
+    r = loop_free(lockstep=False, safety=sp)
+    r.position(0, at=0.0)
+    r.drives.fail_next_command = True
+    r.position(1, at=PERIOD)
+    assert r.node.safety.drive_latched
+    r.clock.t = 2.0
+    r.node.request_drive_recovery()
+    r.node.poll(0.0)  # no frame, no tick: served all the same
+    assert r.drives.named("recover") == [("recover", pytest.approx(2.0))]
+    assert not r.node.safety.drive_latched

@@ -747,3 +747,12 @@ def test_lockstep_timer_is_due_lockstep_timeout_after_the_last_frame(
     r.node.poll(0.0)
     assert r.node.timer_ticks == 1 and r.node.state is ControllerState.SAFE_STOP
     assert r.node.next_timer == pytest.approx(5.6)  # the next one from this tick
+
+
+def test_reopens_are_the_buses(make_bus: Callable[[], can.BusABC]) -> None:
+    """A ReopeningBus counts its reopens; the node reports them (0 for other buses)."""
+    bus = make_bus()
+    node = ControllerNode(bus, notifier=SystemdNotifier(None))
+    assert node.reopens == 0
+    bus.reopens = 3  # type: ignore[attr-defined]  # what transport.ReopeningBus keeps
+    assert node.reopens == 3 and node.summary()["reopens"] == 3
