@@ -295,9 +295,8 @@ def test_a_controller_that_stopped_with_frames_unread(unread: int) -> None:
     assert res.mismatches == 0, (res.reasons, res.first_mismatch)
     assert res.exit_brake and res.matched == res.recorded == len(commands(msgs))
     assert res.unread_at_exit >= not_read  # (with the robot's other frames after them)
-    assert res.positions == sum(1 for m in msgs if m.arbitration_id == Codec().position_id) - (
-        not_read
-    )
+    pos_id = Codec().position_id  # (once: a Codec parses the DBC)
+    assert res.positions == sum(1 for m in msgs if m.arbitration_id == pos_id) - not_read
 
 
 def test_a_last_group_that_is_no_exit_brake_stays_a_mismatch() -> None:
