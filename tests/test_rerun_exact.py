@@ -509,3 +509,127 @@ def test_sensor_rate_median_and_rounding() -> None:
     assert sensor_rate(_capture(10, 0.05, 0.002)) is None  # 9 pairs
     assert sensor_rate(_capture(12, 1 / 33.3, 0.002)) == 33.0  # 0.9 % off a whole number
     assert sensor_rate(_capture(12, 1 / 10.5, 0.002)) == pytest.approx(10.5)  # 4.8 % off
+
+
+# -- a controller stopped with frames unread; the reconstruction's record ---------------------
+
+
+def record_backlog(n: int, unread: int, *, lockstep: bool) -> list[can.Message]:
+    """A capture whose controller read n - unread of its n position frames, then was told
+    to stop: its exit brake follows frames it never read (a receive backlog)."""
+    clock = ManualClock()
+    log: list[can.Message] = []
+    bus = open_bus(interface="virtual", channel=f"rerun-exact-{next(_runs)}")
+    try:
+        node = ControllerNode(
+            bus,
+            lockstep=lockstep,
+            notifier=SystemdNotifier(None),
+            clock=clock,
+            timestamps=False,
+            listeners=[lambda m: None if m.is_rx else log.append(_rx(m, clock.t + 1e-4))],
+        )
+        robot = Codec()
+        for k in range(n):
+            clock.t = k * PERIOD
+            msg = robot.encode(PositionFrame(*_xy(k)), counter=k % 16).message
+            log.append(_rx(msg, clock.t))
+            if k < n - unread:
+                node.handle(msg)
+        clock.t = n * PERIOD
+        node.exit_commands()
+    finally:
+        bus.shutdown()
+    return log
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_frames_the_stopped_controller_never_read(lockstep: bool) -> None:
+    log = record_backlog(8, 2, lockstep=lockstep)
+    s = RerunSetup(ControllerParams(), SafetyParams(), lockstep=lockstep, source="t")
+    res = rerun(log, s)
+    assert res.mismatches == 0, res.reasons
+    assert res.unread_at_exit == 2 and res.exit_brake
+    assert res.positions == 6 and res.ticks == 7 and res.matched == res.recorded == 28
+    times: list[float] = []
+    rerun(log, s, tick_times=times)
+    assert len(times) == 6  # the ticks of the frames read (the exit brake is no input's)
+
+
+def test_an_exit_group_that_is_not_the_brake_keeps_the_backlog_a_mismatch() -> None:
+    log = record_backlog(8, 2, lockstep=True)
+    last = command_indices(log)[-1]
+    log[last] = _with_speed(log[last], 0.5)  # the last group no exact exit brake
+    res = rerun(log, lockstep_setup())
+    assert res.unread_at_exit == 0 and res.mismatches > 1
+
+
+def test_the_view_of_a_log_with_many_foreign_ids_is_shortened() -> None:
+    log = [_msg(0x200 + i, b"\x00", rx=True) for i in range(13)]
+    with pytest.raises(RerunError) as info:
+        rerun(log, lockstep_setup())
+    assert "(IDs seen: 0x200, 0x201, 0x202, 0x203, 0x204, 0x205, 0x206, 0x207, 0x208, " in str(
+        info.value
+    )
+    assert "0x20B ...); recorded with another DBC?" in str(info.value)
+
+
+def test_what_a_reconstructed_decision_says() -> None:
+    from hilbridge.rerun import _Run
+
+    view = [(7, _msg(0x110, b"\x00", rx=True, t=2.5), False)]
+    run = _Run(view)
+    run.context[0] = (1.0015, 1.0, 0.01)  # frame 1.5 ms after the deadline
+    assert run.describe_hint(0, "frame_first") == {
+        "log_index": 7,
+        "timestamp": 2.5,
+        "decision": "frame_first",
+        "reason": "position frame arrived 1.50 ms after the timer deadline; the capture "
+        "shows it handled before the tick",
+    }
+    assert run.describe_hint(0, "ticks:0,1")["reason"] == (
+        "position frame arrived 1.50 ms after the timer deadline; the capture shows the "
+        "tick of deadline +0 and 1 first"
+    )
+    run.context[0] = (0.9990, 1.0, 0.01)
+    assert run.describe_hint(0, "tick:2")["reason"] == (
+        "position frame arrived 1.00 ms before the timer deadline; the capture shows the "
+        "tick of deadline +2 first"
+    )
+    run.context[0] = (1.016, 1.0, 0.01)
+    assert run.describe_hint(0, "skip:1")["reason"] == (
+        "timer tick's commands sent 16.00 ms after its deadline (the node was late): the "
+        "tick of deadline +1"
+    )
+    assert run.alternatives(0) == ("frame_first", "tick:0", "tick:1", "tick:2", "ticks:0,1")
+    run.kind[0] = "timer"
+    assert run.alternatives(0) == ("skip:0", "skip:1", "skip:2", "skip:3")
+    run.points = [2, 5, 9, 14]
+    assert run.decisions_before(9, 2) == [5, 9]
+    assert run.decisions_before(10, 3) == [2, 5, 9]
+    assert run.decisions_before(1, 3) == []
+    assert run.decisions_before(20, 9) == [2, 5, 9, 14]
+
+
+def test_signals_of_a_payload_for_the_report() -> None:
+    from hilbridge.codec import WheelCommandFrame
+    from hilbridge.rerun import _signals
+
+    codec = Codec()
+    fid = codec.command_ids[next(iter(codec.command_ids))]
+    data = bytes(
+        Codec()
+        .encode(WheelCommandFrame(next(iter(codec.command_ids)), 0.5, 0.1, True, False))
+        .message.data
+    )
+    decoder = Codec()
+    for _ in range(2):  # the counter history is reset each time: the same answer twice
+        sig = _signals(decoder, fid, data)
+        assert sig is not None and set(sig) == {"speed", "angle", "enable", "brake", "counter"}
+        assert sig["speed"] == pytest.approx(0.5, abs=1e-3) and sig["enable"] is True
+    assert _signals(decoder, fid, None) is None
+    bad = _signals(decoder, fid, b"\x00")
+    assert bad is not None and bad["rejected"] == "dlc" and bad["detail"]
+    pos = Codec().encode(PositionFrame(3.0, 1.0)).message
+    got = _signals(decoder, pos.arbitration_id, bytes(pos.data))
+    assert got is not None and got["x"] == pytest.approx(3.0) and "quality" in got

@@ -756,3 +756,84 @@ def test_reopens_are_the_buses(make_bus: Callable[[], can.BusABC]) -> None:
     assert node.reopens == 0
     bus.reopens = 3  # type: ignore[attr-defined]  # what transport.ReopeningBus keeps
     assert node.reopens == 3 and node.summary()["reopens"] == 3
+
+
+def test_a_rejected_position_frame_is_timed_by_its_bus_timestamp(rig: Callable[..., Rig]) -> None:
+    """Real time: a corrupt position frame read late degrades the monitor at the time it
+    arrived (its event time), not when it was read."""
+    r = rig(lockstep=False, timestamps=True)
+    for k in range(3):
+        _stamped(r, k, TS0 + k * PERIOD, k * PERIOD)
+    good = r.robot.encode(PositionFrame(*_xy(3)), counter=3).message
+    bad = can.Message(
+        arbitration_id=good.arbitration_id,
+        data=bytes([good.data[0] ^ 1]) + good.data[1:],
+        timestamp=TS0 + 3 * PERIOD,
+    )
+    r.clock.t = 0.05  # read 20 ms late
+    r.node.handle(bad)
+    assert r.node.position_rejected == 1
+    tr = r.node.safety.transitions[-1]
+    assert (tr.to_state, tr.reason) == (ControllerState.DEGRADED, "position rejected")
+    assert tr.t == pytest.approx(3 * PERIOD, abs=1e-12)
+
+
+def test_a_sensor_back_from_a_silence_it_did_not_count(rig: Callable[..., Rig]) -> None:
+    """Real time: the sensor was silent 5 periods but its counter did not count them (10
+    follows 9). The first frame after it keeps its index; the second confirms the slip and
+    k moves on by the 5 whole periods the frames keep arriving late (design.md)."""
+    r = rig(lockstep=False, timestamps=True)
+    for k in range(10):
+        _stamped(r, k, TS0 + k * PERIOD, k * PERIOD)
+    for j, k in enumerate((10, 11, 12)):
+        _stamped(r, k, TS0 + (15 + j) * PERIOD, (15 + j) * PERIOD)
+    assert [round(t.t / PERIOD, 9) for t in r.node.ticks][9:] == [9, 10, 16, 17]
+    assert r.node.k == 17 and r.node.k_core == 17
+
+
+def test_a_frame_that_came_in_as_the_wait_ended_is_handled(
+    rig: Callable[..., Rig], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Real time, after the first position: a receive that timed out is tried once more
+    without waiting (a frame may have arrived as the wait ended): handled, no timer tick."""
+    r = rig(lockstep=False, timestamps=False)
+    r.position(0, *_xy(0), at=0.0)
+    late = r.robot.encode(PositionFrame(*_xy(1)), counter=1).message
+    answers: list[can.Message | None] = [None, late]
+    waits: list[float | None] = []
+
+    def recv(timeout: float | None = None) -> can.Message | None:
+        waits.append(timeout)
+        return answers.pop(0) if answers else None
+
+    monkeypatch.setattr(r.node.endpoint, "recv_message", recv)
+    r.clock.t = PERIOD
+    assert r.node.poll(0.05) is True
+    assert waits[1] == 0.0 and r.node.k == 1 and r.node.timer_ticks == 0
+
+
+def test_latency_is_recorded_per_position_tick_and_quiet_gc_after_every_tick(
+    rig: Callable[..., Rig],
+) -> None:
+    """Latency: from the position frame's reception to the last command sent, one sample
+    per position tick (a timer tick has no frame to measure from); the garbage
+    collector's quiet point after every tick's frames."""
+    import time
+
+    class Gc:
+        calls = 0
+
+        def quiet_point(self) -> None:
+            Gc.calls += 1
+
+    r = rig(lockstep=False, quiet_gc=Gc())
+    for k in range(4):
+        r.clock.t = k * PERIOD
+        msg = r.robot.encode(PositionFrame(*_xy(k)), counter=k).message
+        before = time.perf_counter()
+        r.node.handle(msg, t_rx=before)
+        assert 0.0 <= r.node.stats.last <= time.perf_counter() - before
+    r.clock.t = 3 * PERIOD + 1.6 * PERIOD
+    r.node.on_timer()
+    assert r.node.stats.count == 4 and r.node.stats.overruns == 0
+    assert Gc.calls == 5
