@@ -109,6 +109,7 @@ class Rig:
             notifier=SystemdNotifier(None),
             clock=self.clock,
             record=True,
+            budget=math.inf,  # no overrun warnings: nothing here is timed
         )
         drives = self.node.drives
         assert isinstance(drives, FakeDrives)

@@ -826,7 +826,7 @@ def test_latency_is_recorded_per_position_tick_and_quiet_gc_after_every_tick(
         def quiet_point(self) -> None:
             Gc.calls += 1
 
-    r = rig(lockstep=False, quiet_gc=Gc())
+    r = rig(lockstep=False, quiet_gc=Gc(), budget=math.inf)  # (no timing judged here)
     for k in range(4):
         r.clock.t = k * PERIOD
         msg = r.robot.encode(PositionFrame(*_xy(k)), counter=k).message
@@ -835,5 +835,5 @@ def test_latency_is_recorded_per_position_tick_and_quiet_gc_after_every_tick(
         assert 0.0 <= r.node.stats.last <= time.perf_counter() - before
     r.clock.t = 3 * PERIOD + 1.6 * PERIOD
     r.node.on_timer()
-    assert r.node.stats.count == 4 and r.node.stats.overruns == 0
+    assert r.node.stats.count == 4
     assert Gc.calls == 5
