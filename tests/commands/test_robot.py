@@ -58,9 +58,23 @@ def test_drive_fault_option_parses_and_refuses_bad_specs(
 def test_drive_fault_needs_an_emulated_drive(
     channel: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    # (behaviour change, issue 12: our own units are a twin too, with fault_bit and silent)
     argv = ["robot", "--drive-fault", "emcy:FR:traction@1", "-i", "virtual", "-c", channel]
     assert main(argv) == 2
-    assert "--drive-fault: needs emulated drives" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert (
+        "--drive-fault: our drive units (--drives dbc) emulate fault_bit, silent, not 'emcy'" in err
+    )
+
+
+def test_drive_fault_of_our_own_units(channel: str, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["robot", "--lockstep", "--duration", "0.2", "--json", "--wait-controller", "0"]
+    argv += ["--lockstep-timeout", "0.01", "--drive-fault", "fault_bit:RL:traction@0.1"]
+    assert main([*argv, "-i", "virtual", "-c", channel]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (f,) = out["drive_faults_injected"]
+    assert (f["kind"], f["unit"]) == ("fault_bit", "RL") and f["t"] == pytest.approx(0.1)
+    assert out["drives"]["protocol"] == "dbc"
 
 
 def test_drive_fault_is_injected_at_its_time(

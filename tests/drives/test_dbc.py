@@ -22,13 +22,14 @@ from hilbridge.codec import (
     Codec,
     DriveStatusFrame,
     DriveUnit,
+    PositionFrame,
     Rejection,
     WheelCommandFrame,
 )
 from hilbridge.core.safety import ControllerState
 from hilbridge.drives.base import BACKENDS, Drives, drives_class, open_drives, twin_class
 from hilbridge.drives.config import PROTOCOLS, DrivesConfig
-from hilbridge.drives.dbc import DbcDrives
+from hilbridge.drives.dbc import DbcDrives, DbcTwin
 from hilbridge.nodes.controller import ControllerNode
 from hilbridge.nodes.robot import RobotNode
 from hilbridge.sdnotify import SystemdNotifier
@@ -43,7 +44,9 @@ def test_registry_lists_the_three_protocols_of_the_config() -> None:
         cls = drives_class(name)
         assert issubclass(cls, Drives) and cls.name == name
     assert drives_class("dbc") is DbcDrives
-    assert twin_class("cia402").name == "cia402" and twin_class("odrive").name == "odrive"
+    for name in PROTOCOLS:  # every protocol has its twin (dbc: DbcTwin, our drive units)
+        assert twin_class(name).name == name
+    assert twin_class("dbc") is DbcTwin
 
 
 def test_unknown_protocol_names_the_known_ones() -> None:
@@ -52,8 +55,6 @@ def test_unknown_protocol_names_the_known_ones() -> None:
     assert str(info.value) == "drives: unknown protocol 'canopen' (known: cia402, dbc, odrive)"
     with pytest.raises(ValueError, match="known: cia402, dbc, odrive"):
         twin_class("canopen")
-    with pytest.raises(ValueError, match="'dbc' has no DriveTwin"):
-        twin_class("dbc")
 
 
 def _command_ids(codec: Codec) -> set[int]:
@@ -231,3 +232,58 @@ def test_controller_node_has_no_protocol_branch() -> None:
         "protocol",
     }
     assert "open_drives" in names and "command" in names
+
+
+def test_robot_node_has_no_protocol_branch() -> None:
+    """`hilbridge robot --drives dbc|cia402|odrive`: one code path, the twin's (DbcTwin for
+    our frames); the old node's own DriveStatus path and its `twin is None` branches fail."""
+    strings, names = _code_strings_and_names(SRC / "nodes" / "robot.py")
+    protocols = re.compile(r"\b(dbc|cia402|odrive)\b")
+    assert [s for s in strings if protocols.search(s)] == []
+    assert not names & {"DriveStatusFrame", "twin_class", "drive_status_ids", "protocol"}
+    assert "open_twin" in names
+    tree = ast.parse((SRC / "nodes" / "robot.py").read_text())
+    compares_to_none = [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Compare)
+        and isinstance(n.left, ast.Attribute)
+        and n.left.attr == "twin"
+        and any(isinstance(c, ast.Constant) and c.value is None for c in n.comparators)
+    ]
+    assert compares_to_none == []
+
+
+def test_dbc_twin_answers_our_frames_with_the_nodes_codec() -> None:
+    from hilbridge.core.drive import DriveParams, DriveUnitModel
+
+    sent: list[can.Message] = []
+    codec, controller = Codec(), Codec()
+    models = [DriveUnitModel(DriveParams(), 0.01) for _ in range(4)]
+    twin = DbcTwin(DrivesConfig(), sent.append, models, codec, period=0.01)
+    assert not twin.startup and twin.status_every == 2
+    assert twin.receive_ids() == frozenset(codec.command_ids.values())
+    for unit, (speed, brake) in enumerate(
+        [(0.5, False), (-0.25, False), (1.0, True), (0.0, False)]
+    ):
+        msg = controller.encode(WheelCommandFrame(DriveUnit(unit), speed, 0.1 * unit, True, brake))
+        assert twin.handle(msg.message, 0.0)
+    assert twin.take_setpoints() == [0, 1, 2, 3] and twin.take_setpoints() == []
+    assert twin.setpoint(1) == pytest.approx((-0.25, 0.1, True))
+    assert twin.setpoint(2)[2] is False  # a brake command ramps the wheel down
+    bad = controller.encode(WheelCommandFrame(DriveUnit.FL, 0.5, 0.0)).message
+    bad.data[0] ^= 0xFF  # CRC
+    assert twin.handle(bad, 0.0) and twin.take_setpoints() == []
+    assert codec.rejections["crc"] == 1  # counted by the node's codec
+    assert not twin.handle(controller.encode(PositionFrame(0.0, 0.0)).message, 0.0)
+    twin.tick(0.01)  # k = 1: no status
+    assert sent == []
+    twin.inject("silent", "FR")
+    twin.inject("fault_bit", "RL", now=0.02)
+    twin.tick(0.02)  # k = 2: FL, RL, RR
+    frames = [controller.decode(m) for m in sent]
+    assert [f.unit for f in frames] == [DriveUnit.FL, DriveUnit.RL, DriveUnit.RR]  # type: ignore[union-attr]
+    assert frames[1].fault and not frames[1].enabled and not frames[1].watchdog  # type: ignore[union-attr]
+    assert not frames[0].fault  # type: ignore[union-attr]
+    with pytest.raises(ValueError, match="emulate fault_bit, silent, not 'emcy'"):
+        twin.inject("emcy", "FL")

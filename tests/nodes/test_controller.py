@@ -322,7 +322,7 @@ def test_status_and_heartbeat_periods_come_from_the_dbc(
     c = ControllerNode(make_bus(), codec=Codec(dbc))
     r = RobotNode(make_bus(), codec=Codec(dbc))
     assert (c._status_every, c._hb_every) == (2, 20)  # HilTickDivider 2; 200 ms at 100 Hz
-    assert (r._status_every, r._hb_every) == (2, 20)
+    assert (r.twin.status_every, r._hb_every) == (2, 20)  # type: ignore[attr-defined]
     c50 = ControllerNode(make_bus(), ControllerParams(rate_hz=50.0), codec=Codec())
     assert (c50._status_every, c50._hb_every) == (2, 5)  # the DBC's 100 ms at 50 Hz
 

@@ -98,6 +98,9 @@ FAULTS = [
     ("odrive", "axis_error", "axis_error", 0.05 + 0.02),
     ("odrive", "power_cycle", "left_enabled", 0.05 + 0.02),
     ("odrive", "silent", "heartbeat", 0.15 + 0.05 + 0.02),
+    # our own units (DbcTwin): the next status (every 2 periods), or the status timeout
+    ("dbc", "fault_bit", "fault_bit", 0.02 + 0.01),
+    ("dbc", "silent", "heartbeat", 0.15 + 0.02 + 0.01),
 ]
 
 
@@ -121,7 +124,12 @@ def test_injected_fault_safe_stop_within_the_configured_time(
     assert len(stops) == 1, c.safety.transitions
     dt = stops[0].t - t_fault[0]
     assert 0 <= dt <= limit + 1e-9, (dt, stops[0].reason)
-    assert f"FR traction (node {3 if protocol == 'cia402' else 0x12}): {kind}" in stops[0].reason
+    if protocol == "dbc":
+        assert f"FR drive unit: {kind}: DriveStatus_FR" in stops[0].reason
+    else:
+        assert (
+            f"FR traction (node {3 if protocol == 'cia402' else 0x12}): {kind}" in stops[0].reason
+        )
     assert c.safety.state is ControllerState.SAFE_STOP  # latched: no silent recovery
     assert c.safety.drive_latched and not c.drives.ready  # type: ignore[union-attr]
     # every wheel stands still at the end: the quick stop of all the other axes

@@ -53,9 +53,10 @@ def add_subparser(subparsers: Any) -> None:
         type=parse_drive_fault,
         default=[],
         metavar="KIND:UNIT:AXIS@T",
-        help="inject a fault into an emulated drive at simulated time T s (with --drives "
-        "cia402/odrive), e.g. emcy:FR:traction@5; KIND: emcy, fault_bit, power_cycle, silent, "
-        "slow_sdo, no_sdo (CiA 402), axis_error (ODrive); repeatable",
+        help="inject a fault into an emulated drive at simulated time T s, e.g. "
+        "emcy:FR:traction@5; KIND: emcy, fault_bit, power_cycle, silent, slow_sdo, no_sdo "
+        "(CiA 402), axis_error (ODrive); our drive units (dbc): fault_bit, silent (a whole "
+        "unit: AXIS is ignored); repeatable",
     )
     p.set_defaults(func=run)
 
@@ -95,8 +96,16 @@ def run(args: argparse.Namespace) -> int:
     from hilbridge.transport import describe
 
     common.check_options(args)
-    if args.drive_fault and config.drives.protocol == "dbc":
-        raise CommandError("--drive-fault: needs emulated drives (--drives cia402 or odrive)")
+    if config.drives.protocol == "dbc":
+        from hilbridge.drives.dbc import TWIN_FAULTS
+
+        for kind, *_ in args.drive_fault:
+            if kind not in TWIN_FAULTS:
+                raise CommandError(
+                    f"--drive-fault: our drive units (--drives dbc) emulate "
+                    f"{', '.join(TWIN_FAULTS)}, not {kind!r} (the others: --drives cia402 "
+                    "or odrive)"
+                )
     kwargs = common.bus_kwargs(args, config)
     mode = common.timing_mode(args, config, kwargs)
     lockstep = mode == "lockstep"

@@ -4,10 +4,11 @@ In the style of python-can's backends (``can.interfaces.BACKENDS``: a name -> (m
 table, imported on first use): the controller codes against :class:`Drives`, never a
 protocol; the virtual robot against :class:`DriveTwin`. The protocols: ``dbc`` (our own
 ``WheelCmd`` / ``DriveStatus`` frames, :mod:`hilbridge.drives.dbc`), ``cia402`` and
-``odrive``. Frames go in and out through the node's one endpoint: a backend is given
-``send`` (a callable taking a ``can.Message``; :meth:`Drives.for_node` also gives it the
-node's codec) and is fed every received message whose ID is in :meth:`Drives.receive_ids`
-by :meth:`Drives.handle`. Nothing here opens a bus or starts a thread that reads one.
+``odrive``, each with its twin. Frames go in and out through the node's one endpoint: a
+backend is given ``send`` (a callable taking a ``can.Message``; :meth:`Drives.for_node` and
+:meth:`DriveTwin.for_node` also give it the node's codec) and is fed every received message
+whose ID is in :meth:`Drives.receive_ids` by :meth:`Drives.handle`. Nothing here opens a
+bus or starts a thread that reads one.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ __all__ = [
     "Traffic",
     "drives_class",
     "open_drives",
+    "open_twin",
     "twin_class",
 ]
 
@@ -234,6 +236,10 @@ class DriveTwin(ABC):
     """
 
     name: ClassVar[str] = ""
+    #: The drives boot and are configured before they follow set-points: the robot ticks
+    #: the twin while it waits for the controller. False (``dbc``): nothing to bring up;
+    #: the twin is first ticked with the first position frame.
+    startup: ClassVar[bool] = True
 
     def __init__(self, config: DrivesConfig, send: Send, models: Sequence[DriveUnitModel]) -> None:
         if len(models) != 4:
@@ -242,6 +248,21 @@ class DriveTwin(ABC):
         self.send = send
         self.models = list(models)
         self._arrived: dict[int, set[str]] = {}
+
+    @classmethod
+    def for_node(
+        cls,
+        config: DrivesConfig,
+        send: Send,
+        models: Sequence[DriveUnitModel],
+        codec: Codec,
+        saturated: Counter[str] | None = None,
+        period: float | None = None,
+    ) -> DriveTwin:
+        """The twin of a robot node whose endpoint sends with ``send`` and decodes with
+        ``codec`` (as :meth:`Drives.for_node`); ``period``: the robot's sensor period (s).
+        A protocol of its own needs only ``send``; ``dbc`` answers with the node's DBC."""
+        return cls(config, send, models)
 
     @abstractmethod
     def receive_ids(self) -> frozenset[int]:
@@ -273,17 +294,18 @@ class DriveTwin(ABC):
 
     @abstractmethod
     def setpoint(self, unit: int) -> tuple[float, float, bool]:
-        """Wheel ``unit``'s current set-point in wheel units: (speed m/s, angle rad, enabled)."""
+        """Wheel ``unit``'s current set-point in wheel units: (speed m/s, angle rad, enabled);
+        not enabled: the wheel ramps to zero (a disabled axis, or a brake command)."""
 
     def speeds(self) -> list[float]:
         """The four wheel speeds (m/s) of the models."""
         return [m.speed for m in self.models]
 
 
-#: registry: name -> (module, Drives class, DriveTwin class), imported on first use; the
-#: ``dbc`` twin is the virtual robot's own handling of our frames ("": no DriveTwin class)
+#: registry: name -> (module, Drives class, DriveTwin class), imported on first use
+#: ("": no DriveTwin class)
 BACKENDS: dict[str, tuple[str, str, str]] = {
-    "dbc": ("hilbridge.drives.dbc", "DbcDrives", ""),
+    "dbc": ("hilbridge.drives.dbc", "DbcDrives", "DbcTwin"),
     "cia402": ("hilbridge.drives.cia402", "Cia402Drives", "Cia402Twin"),
     "odrive": ("hilbridge.drives.odrive", "OdriveDrives", "OdriveTwin"),
 }
@@ -314,14 +336,23 @@ def twin_class(name: str) -> type[DriveTwin]:
     Raises
     ------
     ValueError
-        ``name`` is not registered, or has no twin class (``dbc``: the virtual robot
-        answers our frames itself).
+        ``name`` is not registered, or has no twin class.
     """
     if name in BACKENDS and not BACKENDS[name][2]:
-        raise ValueError(
-            f"drives: protocol {name!r} has no DriveTwin (the robot node's own frames)"
-        )
+        raise ValueError(f"drives: protocol {name!r} has no DriveTwin")
     return _load(name, 2)
+
+
+def open_twin(
+    config: DrivesConfig,
+    send: Send,
+    models: Sequence[DriveUnitModel],
+    codec: Codec,
+    saturated: Counter[str] | None = None,
+    period: float | None = None,
+) -> DriveTwin:
+    """The twin of ``config.protocol`` for a robot node (:meth:`DriveTwin.for_node`)."""
+    return twin_class(config.protocol).for_node(config, send, models, codec, saturated, period)
 
 
 def open_drives(

@@ -51,18 +51,30 @@ from collections.abc import Sequence
 
 import can
 
-from hilbridge.codec import Codec, DriveStatusFrame
+from hilbridge.busload import message_period
+from hilbridge.codec import Codec, DriveStatusFrame, DriveUnit, WheelCommandFrame
+from hilbridge.core.drive import DriveUnitModel
 from hilbridge.core.params import ControllerParams
-from hilbridge.drives.base import AxisFeedback, Drives, Send, Traffic
+from hilbridge.drives.base import AxisFeedback, Drives, DriveTwin, Send, Traffic
 from hilbridge.drives.config import UNITS, DrivesConfig
 from hilbridge.idplan import IdUse
 
-__all__ = ["DRIVE_MESSAGES", "DbcDrives"]
+__all__ = ["DRIVE_MESSAGES", "DbcDrives", "DbcTwin"]
 
 #: name prefixes of the DBC messages that are this backend's (the plan's drive frames)
 DRIVE_MESSAGES = ("WheelCmd_", "DriveStatus_")
 #: the status timeout is at least this many status periods (one late status is no loss)
 MIN_STATUS_PERIODS = 3
+
+
+def _status_every(codec: Codec, period: float | None) -> tuple[float, int]:
+    """(sensor period s, status every N sensor periods, at least 1) of our drive units on
+    ``codec``: ``HilTickDivider``, else ``GenMsgCycleTime`` in periods, else 2."""
+    if period is None:
+        period = 1.0 / ControllerParams().rate_hz
+    info = next(m for m in codec.message_info() if m.name == "DriveStatus_FL")
+    p = message_period(info, 1.0 / period)
+    return period, max(1, round(p / period)) if p is not None else 2
 
 
 def _state(frame: DriveStatusFrame | None) -> str:
@@ -113,12 +125,9 @@ class DbcDrives(Drives):
         self._encode = self.codec.encode_wheel
         self._status: list[DriveStatusFrame | None] = [None] * len(UNITS)
         self._angles = [0.0] * len(UNITS)  # last commanded (quick stop holds them)
-        if period is None:
-            period = 1.0 / ControllerParams().rate_hz
-        info = next(m for m in self.codec.message_info() if m.name == "DriveStatus_FL")
-        every = info.tick_divider * period if info.tick_divider else info.cycle_time_ms / 1e3
+        period, n = _status_every(self.codec, period)
         #: a wheel's status older than this (s) while driving is a lost drive unit
-        self.status_timeout = max(config.heartbeat_loss, MIN_STATUS_PERIODS * every)
+        self.status_timeout = max(config.heartbeat_loss, MIN_STATUS_PERIODS * n * period)
         self._seen = [-math.inf] * len(UNITS)  # time of each wheel's last status
         self._first: float | None = None  # time of the first status of any wheel
         self._commanded = False  # this backend has sent a command
@@ -245,3 +254,123 @@ class DbcDrives(Drives):
             for m in self.codec.message_info()
             if m.name.startswith(DRIVE_MESSAGES)
         ]
+
+
+_UNITS = tuple(DriveUnit)
+#: the faults :meth:`DbcTwin.inject` emulates
+TWIN_FAULTS = ("fault_bit", "silent")
+
+
+class DbcTwin(DriveTwin):
+    """The virtual robot's drive units on our own frames, in front of the drive models.
+
+    Each unit takes its ``WheelCmd`` frame (decoded by the robot node's codec: its E2E
+    receivers and rejection counts) as its whole command, and reports a ``DriveStatus``
+    frame (the model's state) every ``HilTickDivider`` sensor periods: at the ticks whose
+    sensor index ``k = now / period`` is a multiple of it, as the robot node did before the
+    twin. Nothing to bring up (:attr:`startup` False): it follows the first command.
+
+    Faults (:meth:`inject`): ``"fault_bit"``: the unit reports ``Fault`` and stops (its
+    wheel ramps to zero, commands ignored) until the robot restarts; ``"silent"``: its
+    statuses stop (the unit still drives).
+
+    Parameters
+    ----------
+    config : DrivesConfig
+        ``protocol = "dbc"`` (nothing else is used).
+    send : callable
+        Sends one ``can.Message`` through the robot's endpoint.
+    models : sequence of 4 DriveUnitModel
+        The drive dynamics of FL, FR, RL, RR.
+    codec : Codec, optional
+        The robot node's codec (default: a new one).
+    saturated : collections.Counter, optional
+        The node's count of saturated signals.
+    period : float, optional
+        The robot's sensor period (s; default: the default rate's).
+    """
+
+    name = "dbc"
+    startup = False
+
+    def __init__(
+        self,
+        config: DrivesConfig,
+        send: Send,
+        models: Sequence[DriveUnitModel],
+        codec: Codec | None = None,
+        saturated: Counter[str] | None = None,
+        period: float | None = None,
+    ) -> None:
+        super().__init__(config, send, models)
+        self.codec = codec if codec is not None else Codec()
+        self.saturated: Counter[str] = saturated if saturated is not None else Counter()
+        self.period, self.status_every = _status_every(self.codec, period)
+        self._ids = {fid: int(u) for u, fid in self.codec.command_ids.items()}
+        self._setpoints: list[tuple[float, float, bool]] = [(0.0, 0.0, False)] * len(_UNITS)
+        self.faulted = [False] * len(_UNITS)
+        self.silent = [False] * len(_UNITS)
+
+    @classmethod
+    def for_node(
+        cls,
+        config: DrivesConfig,
+        send: Send,
+        models: Sequence[DriveUnitModel],
+        codec: Codec,
+        saturated: Counter[str] | None = None,
+        period: float | None = None,
+    ) -> DriveTwin:
+        return cls(config, send, models, codec, saturated, period)
+
+    def receive_ids(self) -> frozenset[int]:
+        return frozenset(self._ids)
+
+    def handle(self, msg: can.Message, now: float) -> bool:
+        unit = self._ids.get(msg.arbitration_id)
+        if unit is None:
+            return False
+        cmd = self.codec.decode(msg)  # a rejection is counted by the codec, and ignored
+        if isinstance(cmd, WheelCommandFrame) and not self.faulted[unit]:
+            # a brake command ramps the wheel to zero like a disabled unit (core/drive.py)
+            self._setpoints[unit] = (cmd.speed, cmd.angle, cmd.enable and not cmd.brake)
+            self._setpoint_arrived(unit, "traction")
+            self._setpoint_arrived(unit, "steering")
+        return True
+
+    def setpoint(self, unit: int) -> tuple[float, float, bool]:
+        return self._setpoints[unit]
+
+    def tick(self, now: float) -> None:
+        """At sensor instant ``now`` (s): the statuses due (``k`` a multiple of
+        ``HilTickDivider``)."""
+        if round(now / self.period) % self.status_every:
+            return
+        encode, send, saturated = self.codec.encode, self.send, self.saturated
+        for unit, model in zip(_UNITS, self.models, strict=True):
+            if self.silent[unit]:
+                continue
+            st = model.state
+            fault = st.fault or self.faulted[unit]
+            enc = encode(
+                DriveStatusFrame(
+                    unit, st.speed, st.angle, st.enabled and not fault, st.watchdog, st.limit, fault
+                )
+            )
+            if enc.saturated:
+                saturated.update(enc.saturated)
+            send(enc.message)
+
+    def inject(self, fault: str, unit: str, axis: str = "traction", now: float = 0.0) -> None:
+        """``"fault_bit"`` or ``"silent"`` on drive unit ``unit`` (both axes: one unit)."""
+        u = UNITS.index(unit)
+        if fault == "fault_bit":
+            self.faulted[u] = True
+            model = self.models[u]
+            model.command(now, 0.0, model.cmd_angle, enable=False)  # stops: ramp, angle held
+        elif fault == "silent":
+            self.silent[u] = True
+        else:
+            raise ValueError(
+                f"inject: our drive units emulate {', '.join(TWIN_FAULTS)}, not {fault!r}"
+            )

@@ -13,7 +13,8 @@ the controller counts):
    stalled is dropped if the drive's watchdog would have timed it out meanwhile (the
    controller that sent it may be dead by now);
 2. publish position ``k`` (true pose at ``t_k`` + noise; the codec quantises it);
-3. publish drive statuses (every ``HilTickDivider`` periods) and a heartbeat (every 0.1 s);
+3. tick the drives' twin (``dbc``: our drive statuses every ``HilTickDivider`` periods;
+   cia402/odrive: their own feedback and heartbeats) and publish a heartbeat (every 0.1 s);
 4. collect commands until the next period: in real time until the next absolute deadline;
    in lockstep until every drive unit has received a command answering position ``k``, or
    ``lockstep_timeout`` of wall time (a dead controller cannot hang the robot: the drive
@@ -37,9 +38,7 @@ from hilbridge.codec import (
     NODE_ROBOT,
     POSITION_QUALITY_INVALID,
     Codec,
-    DriveStatusFrame,
     DriveUnit,
-    Frame,
     HeartbeatFrame,
     PositionFrame,
     Rejection,
@@ -51,7 +50,7 @@ from hilbridge.core.noise import MeasurementNoise
 from hilbridge.core.params import ControllerParams, Geometry, NoiseParams, ParameterError
 from hilbridge.core.plant import UnicycleState, WheeledPlant
 from hilbridge.core.trajectory import Trajectory
-from hilbridge.drives.base import DriveTwin, twin_class
+from hilbridge.drives.base import DriveTwin, open_twin
 from hilbridge.drives.config import DrivesConfig
 from hilbridge.nodes.endpoint import Endpoint, Listener, send_every
 from hilbridge.nodes.history import History, HistoryView
@@ -62,6 +61,8 @@ __all__ = ["RobotNode", "RobotSample"]
 log = logging.getLogger(__name__)
 
 _UNITS = tuple(DriveUnit)
+#: what :meth:`RobotNode._recv` returns for a frame the twin consumed (None: nothing came)
+_TWIN = object()
 #: Real time, while the robot waits for the controller: how often the drive twin ticks (s).
 _TWIN_TICK = 0.005
 
@@ -172,9 +173,10 @@ class RobotNode:
         Set the bus's receive filters to the IDs the robot consumes (as the controller's
         ``rx_filters``); default: on SocketCAN only.
     drives : DrivesConfig, optional
-        Emulated real drives (``"cia402"``, ``"odrive"``): the drive units speak that
-        protocol (:class:`hilbridge.drives.base.DriveTwin` over the same drive models)
-        instead of our ``WheelCmd`` / ``DriveStatus`` frames. None or ``"dbc"``: ours.
+        The drive units' protocol (default ``DrivesConfig()``, ``"dbc"``: our ``WheelCmd`` /
+        ``DriveStatus`` frames; ``"cia402"``, ``"odrive"``: emulated real drives): its
+        :class:`hilbridge.drives.base.DriveTwin` (:attr:`twin`, from the registry) in front
+        of the drive models, for every protocol the same path.
     rate_hz : float, optional
         Position frames per second: the controller's ``rate_hz`` (default: its default).
         Status and heartbeat periods come from the DBC.
@@ -223,11 +225,16 @@ class RobotNode:
             self.period,
         )
         self.drives = self.plant.drives
-        self.twin: DriveTwin | None = None
-        self._twin_ids: frozenset[int] = frozenset()
-        if drives is not None and drives.protocol != "dbc":
-            self.twin = twin_class(drives.protocol)(drives, self.endpoint.send_message, self.drives)
-            self._twin_ids = self.twin.receive_ids()
+        #: the drive units' protocol in front of the models: the node's only way to them
+        self.twin: DriveTwin = open_twin(
+            drives if drives is not None else DrivesConfig(),
+            self.endpoint.send_message,
+            self.drives,
+            self.codec,
+            self.endpoint.saturated,
+            self.period,
+        )
+        self._twin_ids = self.twin.receive_ids()
         self.endpoint.apply_receive_filters("robot", rx_filters, self._twin_ids)
         self.drive_frames = 0
         self._twin_wait = 0.0  # the twin's clock while the robot waits (real time)
@@ -273,7 +280,6 @@ class RobotNode:
         self._answered: set[int] = set()
         self._waiting_short = False
         self._wall0: float | None = None
-        self._status_every = send_every(self.codec, "DriveStatus_FL", self.period, 2)
         self._hb_every = send_every(
             self.codec, "Heartbeat_Robot", self.period, round(0.1 / self.period)
         )
@@ -388,16 +394,7 @@ class RobotNode:
             self.endpoint.send(PositionFrame(x_m, y_m, quality=POSITION_QUALITY_INVALID))
         else:
             self.endpoint.send(PositionFrame(x_m, y_m))
-        if self.twin is not None:
-            self.twin.tick(t)  # the drives' own feedback, heartbeats and watchdogs
-        elif self.k % self._status_every == 0:
-            for unit, d in zip(_UNITS, self.drives, strict=True):
-                st = d.state
-                self.endpoint.send(
-                    DriveStatusFrame(
-                        unit, st.speed, st.angle, st.enabled, st.watchdog, st.limit, st.fault
-                    )
-                )
+        self.twin.tick(t)  # the drives' own feedback, heartbeats and watchdogs
         if self.k % self._hb_every == 0:
             self._hb_alive = (self._hb_alive + 1) % 256
             self.endpoint.send(HeartbeatFrame(NODE_ROBOT, 0, self._hb_alive))
@@ -423,59 +420,63 @@ class RobotNode:
             return 0.0
         return rx_clock() - stamp
 
-    def _recv(self, timeout: float) -> object:
+    def _recv(self, timeout: float, answers: bool = True) -> object:
         msg = self.endpoint.recv_message(timeout)
         if msg is None:
             item: object = None
         else:
             self._rx_stamp = msg.timestamp
-            item = self.codec.decode(msg) if self.twin is None else self._dispatch(msg)
+            item = self._dispatch(msg, answers)
         if self.endpoint.down:
             # interface down: do not spin; the drive watchdogs stop the wheels meanwhile
             time.sleep(min(timeout, 0.01))
         return item
 
-    def _dispatch(self, msg: can.Message) -> Frame | Rejection | None:
-        """A drive's frame to the twin (its set-points become pending commands), else decode."""
+    def _dispatch(self, msg: can.Message, answers: bool = True) -> object:
+        """A drive's frame to the twin (its set-points become pending commands), else decode.
+
+        ``answers`` False: set-points are taken but are no answers (dropped, not counted).
+        """
         twin = self.twin
-        if twin is None or msg.arbitration_id not in self._twin_ids:
+        if msg.arbitration_id not in self._twin_ids:
             return self.codec.decode(msg)
         self.drive_frames += 1
         age = self._rx_age()
         now = self._sim_now() + self._twin_wait
         t_rx = now if age <= 0.0 else self._sim_now(age) + self._twin_wait
         twin.handle(msg, now)
+        if not answers:
+            twin.take_setpoints()
+            return _TWIN
         for unit in twin.take_setpoints():
             speed, angle, enable = twin.setpoint(unit)
             cmd = WheelCommandFrame(_UNITS[unit], speed, angle, enable)
             self.commands_rx += 1
             self._pending.append((t_rx, len(self._pending), cmd))
             self._answered.add(unit)
-        return None
+        return _TWIN
 
     def _handle(self, item: object) -> None:
-        if isinstance(item, WheelCommandFrame):
-            self.commands_rx += 1
-            self._pending.append((self._sim_now(self._rx_age()), len(self._pending), item))
-            self._answered.add(int(item.unit))
-        elif isinstance(item, HeartbeatFrame) and item.node == NODE_CONTROLLER:
+        # (wheel commands reach the twin, never the codec: see _dispatch)
+        if isinstance(item, HeartbeatFrame) and item.node == NODE_CONTROLLER:
             self.controller_seen = True
-        elif item is not None and not isinstance(item, Rejection):
+        elif item is not None and item is not _TWIN and not isinstance(item, Rejection):
             self.other_frames += 1
 
     def _wait_controller(self, stop: threading.Event) -> None:
         wait0 = time.monotonic()
         deadline = wait0 + self.wait_for_controller
         next_tick = -math.inf
+        twin = self.twin
         while not self.controller_seen and not stop.is_set():
-            if self.twin is not None and time.monotonic() >= next_tick:
+            if twin.startup and time.monotonic() >= next_tick:
                 # the drives boot, are configured and enabled while the robot waits; in
                 # real time their clock runs meanwhile (heartbeats go on), in lockstep it
                 # stands still like the controller's. Every _TWIN_TICK, not per frame: a
                 # slow machine must keep up with the frames.
                 next_tick = time.monotonic() + _TWIN_TICK
                 self._twin_wait = 0.0 if self.lockstep else time.monotonic() - wait0
-                self.twin.tick(self.t + self._twin_wait)
+                twin.tick(self.t + self._twin_wait)
                 self._pending.clear()
                 self._answered.clear()
             remaining = deadline - time.monotonic()
@@ -485,10 +486,10 @@ class RobotNode:
                     self.wait_for_controller,
                 )
                 return
-            wait = 0.1 if self.twin is None else max(0.0, next_tick - time.monotonic())
-            item = self._recv(min(remaining, wait))
-            if not isinstance(item, WheelCommandFrame):  # stale commands are not answers
-                self._handle(item)
+            wait = max(0.0, next_tick - time.monotonic()) if twin.startup else 0.1
+            # a twin with nothing to bring up takes no answers before the first position
+            # (a previous controller's commands); one with a start-up drops them per tick
+            self._handle(self._recv(min(remaining, wait), answers=twin.startup))
 
     def _wait_done(self) -> None:
         self._twin_wait = 0.0
@@ -676,12 +677,11 @@ class RobotNode:
             out["rms_ss"] = math.sqrt(self._ss_sum / n) if n else math.nan
             out["max_ss"] = self._ss_max if n else math.nan
             out["rms_meas_ss"] = math.sqrt(self._ss_meas_sum / n) if n else math.nan
-        if self.twin is not None:
-            out["drives"] = {
-                "protocol": self.twin.name,
-                "frames_rx": self.drive_frames,
-                "speeds": self.twin.speeds(),
-            }
+        out["drives"] = {
+            "protocol": self.twin.name,
+            "frames_rx": self.drive_frames,
+            "speeds": self.twin.speeds(),
+        }
         out.update(self.endpoint.counters())
         if not self.lockstep:
             out.update(self.publish_lateness.summary().as_dict("deadline"))
