@@ -9,6 +9,7 @@ built here by a controller node fed frame by frame (no robot process, no clock).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import can
@@ -50,31 +51,35 @@ def record(
     lockstep: bool = True,
     exit_brake: bool = False,
     params: ControllerParams | None = None,
+    dbc: Path | None = None,
 ) -> list[can.Message]:
     """A log as candump would hold it: n position frames a period apart, each followed by
     the controller's commands, status and heartbeat (a real node, handed each frame)."""
+    params = params if params is not None else ControllerParams()
+    period = 1.0 / params.rate_hz
     clock = ManualClock()
     log: list[can.Message] = []
     bus = open_bus(interface="virtual", channel=f"rerun-exact-{next(_runs)}")
     try:
         node = ControllerNode(
             bus,
-            params if params is not None else ControllerParams(),
+            params,
+            codec=Codec(dbc),
             lockstep=lockstep,
             notifier=SystemdNotifier(None),
             clock=clock,
             timestamps=False,
             listeners=[lambda m: None if m.is_rx else log.append(_rx(m, clock.t + 1e-4))],
         )
-        robot = Codec()
+        robot = Codec(dbc)
         for k in range(n):
-            clock.t = k * PERIOD
+            clock.t = k * period
             msg = robot.encode(PositionFrame(*_xy(k)), counter=k % 16).message
             msg.timestamp = clock.t
             log.append(_rx(msg, clock.t))
             node.handle(msg)
         if exit_brake:
-            clock.t = n * PERIOD
+            clock.t = n * period
             node.exit_commands()
     finally:
         bus.shutdown()
@@ -633,3 +638,42 @@ def test_signals_of_a_payload_for_the_report() -> None:
     pos = Codec().encode(PositionFrame(3.0, 1.0)).message
     got = _signals(decoder, pos.arbitration_id, bytes(pos.data))
     assert got is not None and got["x"] == pytest.approx(3.0) and "quality" in got
+
+
+def test_decide_timing_reads_the_capture_in_time_order() -> None:
+    from hilbridge.rerun import decide_timing
+
+    backwards = list(reversed(_capture(20, PERIOD, 0.002)))  # a log written newest first
+    assert decide_timing(backwards, PERIOD) == decide_timing(_capture(20, PERIOD, 0.002), PERIOD)
+
+
+def test_decide_timing_counts_position_frames_only() -> None:
+    """Other inputs (a drive status right after each position) are no positions, and a
+    command before the first position answers nothing."""
+    from hilbridge.codec import DriveStatusFrame, DriveUnit
+    from hilbridge.rerun import decide_timing
+
+    codec = Codec()
+    status = codec.encode(DriveStatusFrame(DriveUnit.FL, 0.0, 0.0, True, False, False, False))
+    cmd = next(iter(codec.command_ids.values()))
+    plain = _capture(20, PERIOD, 0.002)
+    busy = [_msg(cmd, b"\x00" * 8, rx=False, t=-0.001)]
+    for m in plain:
+        busy.append(m)
+        if m.arbitration_id == codec.position_id:
+            busy.append(
+                _msg(
+                    status.message.arbitration_id,
+                    bytes(status.message.data),
+                    True,
+                    t=m.timestamp + 0.0005,
+                )
+            )
+    assert decide_timing(busy, PERIOD) == decide_timing(plain, PERIOD)
+
+
+def test_ten_position_frames_are_enough_to_decide() -> None:
+    from hilbridge.rerun import decide_timing
+
+    d = decide_timing(_capture(10, PERIOD, 0.002), PERIOD)
+    assert d.mode == "realtime" and d.evidence.endswith("a sensor on a clock")
