@@ -677,3 +677,49 @@ def test_ten_position_frames_are_enough_to_decide() -> None:
 
     d = decide_timing(_capture(10, PERIOD, 0.002), PERIOD)
     assert d.mode == "realtime" and d.evidence.endswith("a sensor on a clock")
+
+
+def _moved_position_dbc(tmp_path: Path) -> Path:
+    """The default DBC with the Position frame at 0x111 instead of 0x110."""
+    from hilbridge.codec import default_dbc_path
+
+    dbc = tmp_path / "moved-position.dbc"
+    dbc.write_text(default_dbc_path().read_text().replace(" 272 ", " 273 "))
+    assert Codec(dbc).position_id == 273
+    return dbc
+
+
+def test_decide_timing_and_sensor_rate_with_another_dbc(tmp_path: Path) -> None:
+    """The position ID and the counters are the given codec's (a DBC passed with --dbc)."""
+    from hilbridge.rerun import decide_timing, sensor_rate
+
+    dbc = _moved_position_dbc(tmp_path)
+    codec = Codec(dbc)
+    log = record(20, lockstep=False, params=ControllerParams(rate_hz=20.0), dbc=dbc)
+    d = decide_timing(log, PERIOD, codec)
+    assert d.mode == "realtime" and d.rate_hz == 20.0
+    assert sensor_rate(log, codec) == 20.0
+    assert sensor_rate(log) is None  # the default DBC sees no position frame there
+
+
+def test_rerun_command_times_a_capture_with_its_dbc(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``hilbridge rerun CAPTURE --dbc FILE``: a 20 Hz capture without a sidecar, on a DBC
+    whose Position frame has another ID, is timed (real time, 20 Hz) from its own frames."""
+    import json
+
+    from hilbridge.cli import main
+
+    dbc = _moved_position_dbc(tmp_path)
+    log = record(30, lockstep=False, params=ControllerParams(rate_hz=20.0), dbc=dbc)
+    path = tmp_path / "capture.log"
+    with can.Logger(path) as writer:
+        for m in log:
+            writer.on_message_received(m)
+    capsys.readouterr()
+    status = main(["rerun", str(path), "--dbc", str(dbc), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["timing"]["mode"] == "realtime" and out["timing"]["rate_hz"] == 20.0
+    assert out["mismatches"] == 0 and out["matched"] == out["recorded"] > 0
+    assert status == 0

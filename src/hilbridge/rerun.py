@@ -588,11 +588,11 @@ def sensor_rate(messages: Sequence[can.Message], codec: Codec | None = None) -> 
     messages : sequence of can.Message
         The capture.
     codec : Codec, optional
-        For the position ID (default: a new one on the default DBC); the counters are read
-        with a codec of its own.
+        For the position ID and the counters (default: a new one on the default DBC); the
+        counters are read with a codec of its own on the same DBC.
     """
     pos_id = (codec if codec is not None else Codec()).position_id
-    reader = Codec()
+    reader = Codec(codec.dbc_path if codec is not None else None)  # (its counters reset)
     periods: list[float] = []
     last: tuple[float, int] | None = None
     for m in sorted(

@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     """Re-run ``args.log``; see the module docstring for the exit status."""
     import dataclasses
 
+    from hilbridge.codec import Codec
     from hilbridge.config import Config, apply_overrides, config_from_args, load_config
     from hilbridge.logs import load_sidecar
     from hilbridge.rerun import (
@@ -129,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
     elif recorded_timing is not None:
         timing = TimingDecision(recorded_timing, "sidecar", None, "the log's sidecar")
     else:
-        timing = decide_timing(contents.messages, 1.0 / recorded.params.rate_hz)
+        # (the capture's IDs are those of its DBC, --dbc)
+        timing = decide_timing(contents.messages, 1.0 / recorded.params.rate_hz, Codec(args.dbc))
     lockstep = timing.mode == "lockstep"
     rate_given = any(
         s.replace(" ", "").startswith("controller.rate_hz=") for s in args.config_set or ()
@@ -138,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
 
     def captured_rate(setup: RerunSetup) -> RerunSetup:
         """A real-time re-run of a capture at the rate its sensor ran at (if another)."""
-        seen = sensor_rate(contents.messages)
+        seen = sensor_rate(contents.messages, Codec(args.dbc))
         if not at_rate or seen is None or abs(seen / setup.params.rate_hz - 1.0) <= 0.05:
             return setup
         base = load_config(args.config) if args.config else Config()
