@@ -21,14 +21,19 @@ cause: collection, preemption, work; and, apart, the longest garbage collection)
 ``--long``: one real-time run of 10 minutes at 100 Hz; RSS every minute, its growth after the
 first minute, the longest pause.
 
-Pauses of the machine: while each run goes, a thread of this (otherwise idle) parent process
-wakes at 100 Hz to absolute deadlines and records every wake-up later than ``STALL_MIN``: a
-stall of the machine itself (the hypervisor, other tenants) makes it late as it makes the
-robot's loop late, while a pause of the run's process (a collection, its own work, the GIL)
-does not. Each of the robot's late wake-ups (> ``STALL_MIN``) is matched against them: one
-that overlaps a probe wake-up at least half as late is the machine's. Columns ``machine``
-(the probe's latest wake-up) and ``own`` (the robot's latest wake-up not explained by the
-machine); ``pause`` stays the latest of all.
+Pauses of the machine: while each run goes, one thread of this (otherwise idle) parent
+process per CPU, pinned to it, wakes at 100 Hz to absolute deadlines and records every
+wake-up later than ``STALL_MIN``: a stall of the machine itself (the hypervisor stopping a
+virtual CPU, other tenants) makes it late as it makes the robot's loop late, while a pause of
+the run's process (a collection, its own work, the GIL) does not. Each of the robot's late
+wake-ups (> ``STALL_MIN``) is matched against them: one that overlaps a probe wake-up at
+least half as late is the machine's. With ``--pin CPU`` the run is pinned to that CPU and
+only that CPU's probe counts (without, a stall of any CPU does: an upper bound of the
+machine's share). Run it as the deployed controller runs, e.g. ``chrt -f 50 python ...
+--long --pin 1``, so that other processes' load is not taken for the run's own pauses
+(under SCHED_FIFO the probes run one priority above the run: its own work cannot delay them).
+Columns ``machine`` (the probe's latest wake-up) and ``own`` (the robot's latest wake-up not
+explained by the machine); ``pause`` stays the latest of all.
 
 Targets (issue 15): idle, rms_ss <= 1.3 x lockstep with 0 safe_stops and 0 watchdog_trips;
 with one background process 0 safe_stops; --long: RSS growth after the first minute <= 5 MB,
@@ -65,28 +70,45 @@ PROBE_PERIOD = 0.01
 
 
 class StallProbe:
-    """A thread that sleeps to 100 Hz absolute deadlines and records its late wake-ups.
+    """Threads, one pinned to each CPU, that sleep to 100 Hz absolute deadlines and record
+    their late wake-ups.
 
-    ``events``: ``(t, late)`` (s; ``t`` on ``time.monotonic``, the system-wide clock the child
-    uses too, taken at the wake-up) of every wake-up later than ``STALL_MIN``.
+    ``events``: ``(t, late, cpu)`` (s; ``t`` on ``time.monotonic``, the system-wide clock the
+    child uses too, taken at the wake-up) of every wake-up later than ``STALL_MIN``.
     """
 
-    def __init__(self) -> None:
-        self.events: list[tuple[float, float]] = []
+    def __init__(self, cpus: set[int] | None = None) -> None:
+        self.cpus = sorted(cpus if cpus is not None else os.sched_getaffinity(0))
+        self.events: list[tuple[float, float, int]] = []
         self.wakeups = 0
-        self.max = 0.0
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="stall-probe", daemon=True)
+        self._threads = [
+            threading.Thread(target=self._run, args=(c,), name=f"stall-probe-{c}", daemon=True)
+            for c in self.cpus
+        ]
 
     def __enter__(self) -> StallProbe:
-        self._thread.start()
+        for t in self._threads:
+            t.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
-        self._thread.join()
+        for t in self._threads:
+            t.join()
 
-    def _run(self) -> None:
+    def stalls(self, cpu: int | None = None) -> list[tuple[float, float]]:
+        """``(t, late)`` of the stalls on ``cpu`` (None: on any CPU)."""
+        return [(t, late) for t, late, c in self.events if cpu is None or c == cpu]
+
+    def _run(self, cpu: int) -> None:
+        os.sched_setaffinity(0, {cpu})  # this thread only (Linux: 0 = the calling thread)
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            # one priority above the run (which inherits ours): the run's own work on this
+            # CPU cannot delay the probe, only the machine can
+            prio = os.sched_getparam(0).sched_priority + 1
+            top = os.sched_get_priority_max(os.SCHED_FIFO)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(prio, top)))
         next_t = time.monotonic() + PROBE_PERIOD
         while not self._stop.is_set():
             wait = next_t - time.monotonic()
@@ -95,9 +117,8 @@ class StallProbe:
             now = time.monotonic()
             late = now - next_t
             self.wakeups += 1
-            self.max = max(self.max, late)
             if late > STALL_MIN:
-                self.events.append((now, late))
+                self.events.append((now, late, cpu))  # (list.append: atomic under the GIL)
             # after a stall the next deadline is the next one still ahead (no burst)
             next_t += PROBE_PERIOD * max(1, math.ceil((now - next_t) / PROBE_PERIOD))
 
@@ -158,8 +179,11 @@ def run_one(
     log: bool,
     rss_every: float | None,
     outage: tuple[float, float] | None = None,
+    pin: int | None = None,
 ) -> dict[str, Any]:
     """One run in this process (the child's job): the demo's configuration and code."""
+    if pin is not None:
+        os.sched_setaffinity(0, {pin})  # before any thread starts: they all inherit it
     from hilbridge.codec import default_dbc_path
     from hilbridge.commands.common import open_run_log
     from hilbridge.config import apply_overrides, load_config
@@ -321,6 +345,8 @@ def child(
             cmd += ["--rss-every", str(args.rss_every)]
         if outage is not None:
             cmd += ["--outage", f"{outage[0]}:{outage[1]}"]
+        if args.pin is not None:
+            cmd += ["--pin", str(args.pin)]
         with StallProbe() as probe:
             out = subprocess.run(cmd, capture_output=True, text=True, check=False)
     finally:
@@ -333,9 +359,11 @@ def child(
     row: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
     row["background_processes"] = n_load
     pauses = [(float(t), float(late)) for t, late in row.pop("pauses")]
-    own, explained = attribute_pauses(pauses, probe.events)
-    row["machine_stall_max_ms"] = 1e3 * probe.max
-    row["machine_stalls"] = len(probe.events)
+    stalls = probe.stalls(args.pin)
+    own, explained = attribute_pauses(pauses, stalls)
+    row["machine_stall_max_ms"] = 1e3 * max((late for _, late in stalls), default=0.0)
+    row["machine_stalls"] = len(stalls)
+    row["pinned_cpu"] = args.pin
     row["robot_pauses"] = len(pauses)
     row["pauses_by_machine"] = explained
     row["own_pause_max_ms"] = None if CASES[case][0] else 1e3 * own
@@ -436,6 +464,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rss-every", type=float, default=None, help=argparse.SUPPRESS)
     p.add_argument("--one", choices=list(CASES), default=None, help=argparse.SUPPRESS)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--pin",
+        type=int,
+        default=None,
+        metavar="CPU",
+        help="pin each run to this CPU (and judge its pauses by that CPU's stall probe)",
+    )
     args = p.parse_args(argv)
 
     outage = None
@@ -451,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
             not args.no_log,
             args.rss_every,
             outage,
+            args.pin,
         )
         print(json.dumps(row))
         return 0
@@ -474,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             print(json.dumps(result))
             return 0
+        where = f"on CPU {args.pin}" if args.pin is not None else "(any CPU)"
         print(table([row]))
         print(
             "  RSS by minute (MB): " + ", ".join(f"{t / 60:.0f} min {mb:.1f}" for t, mb in series)
@@ -485,7 +522,8 @@ def main(argv: list[str] | None = None) -> int:
             f"(robot loop {_f(row['pause_max_ms'], '.2f')} ms, GC {row['gc_pause_max_ms']:.2f} "
             f"ms); of the run's own (not a machine stall) {own:.2f} ms (target < "
             f"{period_ms:g} ms: {'MET' if result['pause_target_met'] else 'MISSED'}); the "
-            f"machine: {row['machine_stalls']} stalls > {1e3 * STALL_MIN:g} ms of an idle probe, "
+            f"machine: {row['machine_stalls']} stalls > {1e3 * STALL_MIN:g} ms of an idle "
+            f"probe {where}, "
             f"longest {row['machine_stall_max_ms']:.2f} ms; {row['pauses_by_machine']} of the "
             f"robot's {row['robot_pauses']} late wake-ups > {1e3 * STALL_MIN:g} ms were the "
             f"machine's; loadavg before {row['loadavg_before']}, after {row['loadavg_after']}"
