@@ -22,7 +22,7 @@ cause: collection, preemption, work; and, apart, the longest garbage collection)
 first minute, the longest pause.
 
 Pauses of the machine: while each run goes, one thread of this (otherwise idle) parent
-process per CPU, pinned to it, wakes at 100 Hz to absolute deadlines and records every
+process per CPU, pinned to it, wakes at 1 kHz to absolute deadlines and records every
 wake-up later than ``STALL_MIN``: a stall of the machine itself (the hypervisor stopping a
 virtual CPU, other tenants) makes it late as it makes the robot's loop late, while a pause of
 the run's process (a collection, its own work, the GIL) does not. Each of the robot's late
@@ -65,12 +65,13 @@ CASES = {
 RSS_AT = 60.0
 #: a wake-up later than this (s) is a pause (the robot's loop and the stall probe alike)
 STALL_MIN = 0.002
-#: the stall probe's period (s)
-PROBE_PERIOD = 0.01
+#: the stall probe's period (s): a stall of length L delays a probe wake-up by L - PROBE_PERIOD
+#: at least, so the period is well below the shortest stall that matters (a sensor period)
+PROBE_PERIOD = 0.001
 
 
 class StallProbe:
-    """Threads, one pinned to each CPU, that sleep to 100 Hz absolute deadlines and record
+    """Threads, one pinned to each CPU, that sleep to 1 kHz absolute deadlines and record
     their late wake-ups.
 
     ``events``: ``(t, late, cpu)`` (s; ``t`` on ``time.monotonic``, the system-wide clock the
