@@ -475,3 +475,13 @@ def test_a_recovery_asked_of_a_loop_free_backend_is_served_by_poll(
     r.node.poll(0.0)  # no frame, no tick: served all the same
     assert r.drives.named("recover") == [("recover", pytest.approx(2.0))]
     assert not r.node.safety.drive_latched
+
+
+def test_summary_lists_the_last_50_drive_faults(rig: Callable[..., Rig]) -> None:
+    r = rig(lockstep=True)
+    for i in range(60):
+        r.drive_frame(b"\xff", at=float(i))
+    s = r.node.summary()["drives"]
+    assert len(r.drives.fault_log) == 60
+    assert s["faults"] == [str(f) for f in r.drives.fault_log[-50:]]
+    assert s["fault_counts"] == {"emcy": 60}

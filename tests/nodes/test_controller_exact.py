@@ -223,6 +223,13 @@ def test_arrival_jitter_is_the_distance_from_the_expected_arrival(rig: Callable[
     # samples: |0.013 - 0.010|, |0.007 - 0.010|, |0.020 - 2 * 0.010|
     assert node.arrival.summary().max_ms == pytest.approx(3.0, abs=1e-6)
     assert node.arrival.count == 3
+    a, s = node.arrival.summary(), node.summary()
+    assert (s["arrival_jitter_p50_ms"], s["arrival_jitter_p99_ms"], s["arrival_jitter_max_ms"]) == (
+        a.p50_ms,
+        a.p99_ms,
+        a.max_ms,
+    )
+    assert s["arrival_jitter_p50_ms"] == pytest.approx(3.0, abs=1e-6)  # samples 3, 3, 0 ms
 
 
 def test_invalid_fix_is_counted_and_coasts(rig: Callable[..., Rig]) -> None:
@@ -464,6 +471,7 @@ def _scripted_polls(
     node = r.node
 
     def poll(timeout: float | None = None) -> bool:
+        assert timeout == 0.1  # the loop wakes at least every 0.1 s to see the stop event
         seen.append(node.stopped_by)
         r.clock.t += STEP
         if frames:
@@ -837,3 +845,80 @@ def test_latency_is_recorded_per_position_tick_and_quiet_gc_after_every_tick(
     r.node.on_timer()
     assert r.node.stats.count == 4
     assert Gc.calls == 5
+
+
+def test_summary_before_any_position(rig: Callable[..., Rig]) -> None:
+    s = rig(lockstep=True).node.summary()
+    assert s["sensor_time_s"] == 0.0 and s["state"] == "INIT" and s["ticks"] == 0
+    assert s["transitions"] == [] and s["safe_stops"] == 0
+
+
+def test_summary_lists_the_last_50_transitions(rig: Callable[..., Rig]) -> None:
+    r = rig(lockstep=True)
+    k = 0
+    for _ in range(30):  # a valid frame (TRACKING), then one without a fix (DEGRADED)
+        r.position(k, *_xy(k))
+        r.position(k + 1, *_xy(k + 1), valid=False)
+        k += 2
+    trs = r.node.safety.transitions
+    assert len(trs) == 60
+    listed = r.node.summary()["transitions"]
+    assert listed == [
+        {"t": tr.t, "from": tr.from_state.name, "to": tr.to_state.name, "reason": tr.reason}
+        for tr in trs[-50:]
+    ]
+
+
+class Kicks:
+    """A notifier that records systemd watchdog kicks (WATCHDOG_USEC = 2 s)."""
+
+    watchdog_interval = 2.0
+
+    def __init__(self, clock: ManualClock) -> None:
+        self.clock = clock
+        self.at: list[float] = []
+
+    def ready(self) -> None: ...
+    def status(self, text: str) -> None: ...
+    def stopping(self) -> None: ...
+
+    def watchdog(self) -> None:
+        self.at.append(self.clock.t)
+
+
+def test_watchdog_kicked_every_half_interval(make_bus: Callable[[], can.BusABC]) -> None:
+    clock = ManualClock(100.0)
+    kicks = Kicks(clock)
+    node = ControllerNode(make_bus(), notifier=kicks, clock=clock)
+    for i in range(13):
+        clock.t = 100.0 + 0.25 * i
+        node.poll(0.0)
+    assert kicks.at == [100.0, 101.0, 102.0, 103.0]  # at exactly half the interval
+
+
+def test_a_notifier_without_a_watchdog_is_never_kicked(make_bus: Callable[[], can.BusABC]) -> None:
+    class Plain:
+        def ready(self) -> None: ...
+        def status(self, text: str) -> None: ...
+        def stopping(self) -> None: ...
+
+    clock = ManualClock(0.0)
+    node = ControllerNode(make_bus(), notifier=Plain(), clock=clock)
+    for i in range(3):
+        clock.t = 0.5 * i
+        assert node.poll(0.0) is False
+
+
+def test_poll_waits_at_most_its_timeout_else_until_the_timer(
+    rig: Callable[..., Rig], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    r = rig(lockstep=False, timestamps=False)
+    r.position(0, *_xy(0), at=0.0)
+    waits: list[float | None] = []
+    monkeypatch.setattr(r.node.endpoint, "recv_message", lambda t=None: waits.append(t))
+    due = r.node.next_timer
+    r.node.poll(0.005)
+    r.node.poll(None)
+    r.node.poll(1.0)
+    assert waits[0::2] == [0.005, pytest.approx(due), pytest.approx(due)]
+    assert waits[1::2] == [0.0, 0.0, 0.0]  # (each time one more look, without waiting)
