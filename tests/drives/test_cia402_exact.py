@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from pathlib import Path
 
 import can
 import pytest
+from drives_harness import Loop
 
 from hilbridge.core.drive import DriveParams, DriveUnitModel
 from hilbridge.drives.base import Traffic
@@ -340,3 +342,287 @@ def test_handle_takes_only_its_standard_frames() -> None:
         assert d.handle(_frame(0x701, b"\x05"), 2.0) and d.axes[0].last_hb == 2.0
     finally:
         d.close()
+
+
+# ------------------------------------------- the start-up job, read back from the twin's OD
+
+
+def _od(node: object, index: int, sub: int = 0, signed: bool = False) -> int:
+    return int.from_bytes(node.get_data(index, sub), "little", signed=signed)  # type: ignore[attr-defined]
+
+
+def _started(make_bus: Callable[[], can.BusABC], cfg: DrivesConfig) -> Loop:
+    loop = Loop(make_bus, cfg)
+    took = loop.until(lambda: loop.drives.ready, 3.0)
+    assert took < 3.0, (loop.faults, [a.startup.error for a in loop.drives.axes])  # type: ignore[attr-defined]
+    return loop
+
+
+@pytest.mark.parametrize("variant", ["profile", "cyclic", "homing"])
+def test_the_job_writes_every_object_of_each_axis(
+    make_bus: Callable[[], can.BusABC], variant: str
+) -> None:
+    cfg = DrivesConfig(
+        protocol="cia402",
+        master_node_id=100,
+        master_heartbeat_ms=30,
+        drive_heartbeat_ms=40,
+        consumer_ms=120,
+        heartbeat_loss_ms=90,
+        cyclic=variant == "cyclic",
+        homing_method=35 if variant == "homing" else 0,
+        sdo_timeout=3.0,
+    )
+    loop = _started(make_bus, cfg)
+    for ax, tw in zip(loop.drives.axes, loop.twin.axes, strict=True):  # type: ignore[attr-defined]
+        n, node = ax.cfg.node_id, tw.node
+        assert _od(node, 0x1017) == 40  # producer heartbeat (ms)
+        assert _od(node, 0x1016, 1) == 100 << 16 | 120  # consumer: node 100, 120 ms
+        assert _od(node, 0x6007, signed=True) == 3  # lost communication: quick stop
+        assert _od(node, 0x605A, signed=True) == 6  # quick-stop ramp, stay in QUICK STOP ACTIVE
+        ramps = [_od(node, i) for i in (0x6083, 0x6084, 0x6085)]
+        assert ramps == list(cfg.ramps(ax.cfg, ax.kind))
+        mode = _od(node, 0x6060, signed=True)
+        if ax.kind == "traction":
+            assert mode == (9 if variant == "cyclic" else 3)
+            assert 0x607D not in node.data_store and 0x6098 not in node.data_store
+        else:
+            assert mode == {"profile": 1, "cyclic": 8, "homing": 6}[variant]
+            s = ax.cfg.scaling
+            lo, hi = sorted((s.angle_to_raw(s.angle_min).raw, s.angle_to_raw(s.angle_max).raw))
+            assert (_od(node, 0x607D, 1, True), _od(node, 0x607D, 2, True)) == (int(lo), int(hi))
+            assert lo < 0 < hi
+            if variant == "homing":
+                assert _od(node, 0x6098, signed=True) == 35
+            else:
+                assert 0x6098 not in node.data_store
+        assert ax.startup.params.homing == (variant == "homing" and ax.kind == "steering")
+        target = "Target velocity" if ax.kind == "traction" else "Target position"
+        actual = "Velocity actual value" if ax.kind == "traction" else "Position actual value"
+        rpdo, tpdo = node.rpdo[1], node.tpdo[1]  # as the twin read them at NMT start
+        assert [v.name for v in rpdo.map] == ["Controlword", target]
+        assert [v.name for v in tpdo.map] == ["Statusword", actual]
+        assert (rpdo.cob_id, tpdo.cob_id) == (0x200 + n, 0x180 + n)
+        assert rpdo.enabled and tpdo.enabled
+        cyclic = variant == "cyclic"
+        assert (rpdo.trans_type, tpdo.trans_type) == ((1, 1) if cyclic else (0xFF, 0xFF))
+        assert (tpdo.event_timer or 0) == (0 if cyclic else 40)
+        assert ax.node.sdo.RESPONSE_TIMEOUT == 3.0 and ax.node.sdo.MAX_RETRIES == 3
+
+
+@pytest.mark.parametrize(
+    ("cfg", "detail"),
+    [
+        ({"vendor_id": 0x1234}, "node {n}: vendor ID 0x00000000, expected 0x00001234"),
+        ({"product_code": 0x403}, "node {n}: product code 0x00000402, expected 0x00000403"),
+        ({"modes": 0x1A1}, "node 3: mode 3 not in supported modes 0x6502 = 0x000001A1"),
+        ({"modes": 0x1FB}, "node 3: mode 3 not in supported modes 0x6502 = 0x000001FB"),
+        (
+            {"modes": 0x0A5, "cyclic": True},
+            "node 3: mode 9 not in supported modes 0x6502 = 0x000000A5",
+        ),
+    ],
+)
+def test_the_job_refuses_another_drive(
+    make_bus: Callable[[], can.BusABC], cfg: dict[str, int], detail: str
+) -> None:
+    """Identity 0x1018 (the twin: vendor 0, product 0x402) and supported modes 0x6502
+    (bits 0 pp, 2 pv, 5 hm, 7 csp, 8 csv) checked before anything is written."""
+    modes = cfg.pop("modes", None)
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402", sdo_timeout=3.0, **cfg))  # type: ignore[arg-type]
+    if modes is not None:  # FR traction (node 3) supports fewer modes
+        loop.twin.tick(0.0)  # power-on: boot-up (the application's values are reset)
+        loop.twin.axes[2].node.set_data(0x6502, 0, modes.to_bytes(4, "little"))  # type: ignore[attr-defined]
+    loop.until(lambda: bool(loop.faults) and not loop.drives.configuring, 3.0)
+    loop.run(20)
+    got = [(f.kind, f.axis, f.detail) for f in loop.faults]
+    if modes is None:  # every axis is the same (other) drive
+        want = [
+            ("startup", name, f"{name}: configuration: " + detail.format(n=n))
+            for name, n in zip(NAMES, NODES, strict=True)
+        ]
+        assert sorted(got) == sorted(want)
+    else:
+        name = "FR traction (node 3)"
+        assert got == [("startup", name, f"{name}: configuration: {detail}")]
+        assert 0x6060 not in loop.twin.axes[2].node.data_store  # type: ignore[attr-defined]
+        assert 0x1017 not in loop.twin.axes[2].node.data_store  # type: ignore[attr-defined]
+
+
+# ----------------------------------------------------------------- the twin, frame by frame
+
+
+def _twin(**cfg: object) -> tuple[Cia402Twin, list[can.Message]]:
+    sent: list[can.Message] = []
+    models = [DriveUnitModel(DriveParams(), 0.01) for _ in range(4)]
+    twin = Cia402Twin(DrivesConfig(protocol="cia402", **cfg), sent.append, models)  # type: ignore[arg-type]
+    return twin, sent
+
+
+def _out(sent: list[can.Message], base: int = 0x700) -> list[tuple[int, bytes]]:
+    got = [(m.arbitration_id, bytes(m.data)) for m in sent if m.arbitration_id & 0x780 == base]
+    sent.clear()
+    return got
+
+
+def _nmt(twin: Cia402Twin, cmd: int, node: int, now: float) -> None:
+    assert twin.handle(_frame(0x000, bytes([cmd, node])), now)
+
+
+def test_twin_nmt_states_and_their_heartbeat() -> None:
+    twin, sent = _twin()
+    twin.tick(0.0)  # power-on: a boot-up from each
+    assert _out(sent) == [(0x700 + n, b"\x00") for n in NODES]
+    twin.tick(1.0)  # 0x1017 = 0: no producer heartbeat
+    assert _out(sent) == []
+    for ax in twin.axes:
+        ax.node.set_data(0x1017, 0, (125).to_bytes(2, "little"))
+        ax.node.set_data(0x6060, 0, (3).to_bytes(1, "little"))
+    twin.tick(1.0)
+    assert _out(sent) == [(0x700 + n, b"\x7f") for n in NODES]  # pre-operational
+    twin.tick(1.0625)
+    assert _out(sent) == []
+    _nmt(twin, 0x01, 3, 1.1)  # start node 3 only
+    assert [ax.nmt for ax in twin.axes][1:4] == [
+        "pre-operational",
+        "operational",
+        "pre-operational",
+    ]
+    twin.tick(1.125)
+    hb = dict(_out(sent))
+    assert hb[0x703] == b"\x05" and hb[0x701] == b"\x7f" and len(hb) == 8
+    _nmt(twin, 0x02, 3, 1.2)  # stop
+    _nmt(twin, 0x80, 4, 1.2)  # enter pre-operational: it is already
+    twin.tick(1.25)
+    hb = dict(_out(sent))
+    assert hb[0x703] == b"\x04" and hb[0x704] == b"\x7f"
+    _nmt(twin, 0x01, 0, 1.3)  # broadcast start
+    assert all(ax.nmt == "operational" for ax in twin.axes)
+    _nmt(twin, 0x80, 5, 1.3)
+    assert twin.axes[4].nmt == "pre-operational" and twin.axes[3].nmt == "operational"
+    twin.handle(_frame(0x000, b"\x01"), 1.3)  # one byte: not an NMT command
+    sent.clear()
+    _nmt(twin, 0x82, 3, 1.4)  # reset communication: boot-up now, 0x1017 back to the EDS
+    assert _out(sent) == [(0x703, b"\x00")]
+    assert twin.axes[2].nmt == "pre-operational" and 0x6060 in twin.axes[2].node.data_store
+    _nmt(twin, 0x81, 4, 1.4)  # reset node: the application's values too
+    assert _out(sent) == [(0x704, b"\x00")] and 0x6060 not in twin.axes[3].node.data_store
+    twin.tick(1.5)
+    hb = dict(_out(sent))
+    assert 0x703 not in hb and 0x704 not in hb and hb[0x705] == b"\x7f" and hb[0x706] == b"\x05"
+    assert not twin.handle(_frame(0x709, b"\x05"), 1.5)
+    ext = can.Message(arbitration_id=0x000, data=b"\x81\x00", is_extended_id=True)
+    assert not twin.handle(ext, 1.5) and twin.axes[0].nmt == "operational"
+
+
+def _enabled_twin(option: int | None) -> tuple[Cia402Twin, list[can.Message]]:
+    twin, sent = _twin()
+    twin.tick(0.0)
+    for i, ax in enumerate(twin.axes):
+        master = 0x7F if i != 1 else 0x10  # FL steering watches another master
+        ax.node.set_data(0x1016, 1, (master << 16 | 125).to_bytes(4, "little"))
+        if option is not None:
+            ax.node.set_data(0x6007, 0, option.to_bytes(2, "little", signed=True))
+        for cw in (0x06, 0x07, 0x0F):
+            ax.dev.controlword(cw)
+    sent.clear()
+    return twin, sent
+
+
+@pytest.mark.parametrize(
+    ("option", "state"),
+    [
+        (3, "QUICK STOP ACTIVE"),
+        (2, "SWITCH ON DISABLED"),
+        (1, "FAULT"),  # fault reaction, ended at once: the wheel stands still
+        (None, "FAULT"),  # 0x6007 not written: the EDS default 1 (fault)
+        (0, "OPERATION ENABLED"),  # no action (the EMCY still goes out)
+    ],
+)
+def test_twin_consumer_heartbeat_trips_after_its_time(option: int | None, state: str) -> None:
+    twin, sent = _enabled_twin(option)
+    twin.tick(1.0)  # no controller heartbeat seen yet: nothing to watch
+    assert twin.consumer_trips == 0
+    assert twin.handle(_frame(0x77F, b"\x05"), 1.0)
+    twin.tick(1.125)  # 125 ms: not yet
+    assert twin.consumer_trips == 0 and _out(sent, 0x080) == []
+    twin.tick(1.125 + 1 / 256)
+    tripped = [0] + list(range(2, 8))
+    assert twin.consumer_trips == 7
+    emcy = struct.pack("<HB5x", 0x8130, 0x01)  # heartbeat error, generic error register bit
+    assert _out(sent, 0x080) == [(0x080 + NODES[i], emcy) for i in tripped]
+    assert [ax.dev.state.value for ax in twin.axes] == [
+        state if i in tripped else "OPERATION ENABLED" for i in range(8)
+    ]
+    twin.tick(1.25)  # once (no longer OPERATION ENABLED), except with no action
+    assert twin.consumer_trips == (14 if option == 0 else 7)
+
+
+@pytest.mark.parametrize("cyclic", [False, True])
+def test_controller_heartbeat_and_sync_periods(cyclic: bool) -> None:
+    """The controller's heartbeat 0x700 + master (operational, 0x05) every
+    master_heartbeat_ms; cyclic modes: SYNC as often while nothing is commanded, and once
+    after each tick's set-points."""
+    d, sent = _running(
+        master_heartbeat_ms=125, master_node_id=100, cyclic=cyclic, heartbeat_loss_ms=5000
+    )
+    try:
+        sent.clear()
+
+        def ids() -> list[tuple[int, bytes]]:
+            got = [(m.arbitration_id, bytes(m.data)) for m in sent]
+            sent.clear()
+            return got
+
+        sync = [(0x080, b"")] if cyclic else []
+        d.tick(2.0)
+        assert ids() == [(0x764, b"\x05")] + sync
+        d.tick(2.125 - 1 / 512)
+        assert ids() == []
+        d.tick(2.125)
+        assert ids() == [(0x764, b"\x05")] + sync
+        d.tick(1.0)  # the clock stepped back: at once
+        assert ids() == [(0x764, b"\x05")] + sync
+        d.command(1.0, [(0.0, 0.0)] * 4)
+        got = ids()
+        assert [i for i, _ in got].count(0x080) == (1 if cyclic else 0)
+        assert (got[-1][0] == 0x080) == cyclic
+        d.tick(1.0 + 1 / 512)
+        assert ids() == []
+    finally:
+        d.close()
+
+
+def test_twin_sdo_faults_and_inject() -> None:
+    twin, sent = _twin(sdo_timeout=0.25)
+    twin.tick(0.0)
+    sent.clear()
+    upload = bytes([0x40, 0x18, 0x10, 0x02, 0, 0, 0, 0])  # SDO upload 0x1018:02
+    twin.handle(_frame(0x601, upload), 0.0)
+    assert [m.arbitration_id for m in sent] == [0x581]  # answered at once
+    sent.clear()
+    twin.inject("slow_sdo", "FL")
+    twin.handle(_frame(0x601, upload), 1.0)
+    twin.tick(1.5 - 1 / 512)  # 2 x sdo_timeout later
+    assert [m for m in sent if m.arbitration_id == 0x581] == []
+    twin.tick(1.5)
+    assert [m.arbitration_id for m in sent if m.arbitration_id == 0x581] == [0x581]
+    sent.clear()
+    twin.inject("no_sdo", "FL", "steering")
+    twin.handle(_frame(0x602, upload), 2.0)
+    twin.tick(100.0)
+    assert [m for m in sent if m.arbitration_id == 0x582] == []
+    ax = twin.axes[3]
+    for cw in (0x06, 0x07, 0x0F):
+        ax.dev.controlword(cw)
+    twin.inject("emcy", "FR", "steering")
+    assert ax.dev.state.value == "FAULT REACTION ACTIVE" and ax.dev.fault_code == 0x2310
+    assert _out(sent, 0x080) == [(0x084, struct.pack("<HB5x", 0x2310, 0x01))]
+    twin.inject("fault_bit", "RL")
+    assert twin.axes[4].dev.fault_code == 0x5530 and _out(sent, 0x080) == []
+    twin.inject("silent", "RR", "steering")
+    assert twin.axes[7].silent and not twin.axes[6].silent
+    twin.inject("power_cycle", "RR", now=3.0)
+    assert _out(sent) == [(0x707, b"\x00")] and twin.axes[6].next_hb == 3.0
+    with pytest.raises(ValueError, match="inject: CiA 402 has no fault 'axis_error'"):
+        twin.inject("axis_error", "FL")
