@@ -626,3 +626,79 @@ def test_twin_sdo_faults_and_inject() -> None:
     assert _out(sent) == [(0x707, b"\x00")] and twin.axes[6].next_hb == 3.0
     with pytest.raises(ValueError, match="inject: CiA 402 has no fault 'axis_error'"):
         twin.inject("axis_error", "FL")
+
+
+def test_twin_rpdos_profile_position_edge_and_tpdo_answers(
+    make_bus: Callable[[], can.BusABC],
+) -> None:
+    """pp (CiA 402): a new target is taken on the rising edge of controlword bit 4 only;
+    pv takes every RPDO's target; an event-driven TPDO answers each RPDO and the event timer
+    (drive_heartbeat_ms) repeats it while nothing comes."""
+    loop = _started(make_bus, DrivesConfig(protocol="cia402", drive_heartbeat_ms=40))
+    twin = loop.twin
+    assert isinstance(twin, Cia402Twin)
+    sent: list[can.Message] = []
+    twin.network._send_frame = sent.append  # type: ignore[attr-defined]
+    twin.take_setpoints()
+    fl_s, fl_t = twin.axes[1], twin.axes[0]
+    t = loop.t
+
+    def rpdo(node: int, cw: int, target: int) -> None:
+        twin.handle(_frame(0x200 + node, struct.pack("<Hi", cw, target)), t)
+
+    before = fl_s.target
+    rpdo(2, 0x2F, 1000)  # bit 4 low: not taken, and the wheel's command is not complete
+    assert fl_s.target == before and twin.take_setpoints() == []
+    rpdo(2, 0x3F, 1000)  # rising edge
+    rpdo(1, 0x0F, 500)  # traction: every RPDO
+    assert (fl_s.target, fl_t.target) == (1000, 500) and twin.take_setpoints() == [0]
+    rpdo(2, 0x3F, 2000)  # bit 4 still high: no edge, no new target
+    assert fl_s.target == 1000
+    rpdo(2, 0x2F, 2000)
+    rpdo(2, 0x3F, 2000)
+    assert fl_s.target == 2000
+    tpdos = [m for m in sent if m.arbitration_id in (0x181, 0x182)]
+    assert len(tpdos) == 6  # one answer per RPDO
+    sw, actual = struct.unpack("<Hi", bytes(tpdos[-1].data))
+    assert sw & 0x6F == 0x27  # OPERATION ENABLED
+    sent.clear()
+    t0 = fl_s.last_tpdo
+    twin.tick(t0 + 0.04 - 1 / 1024)
+    assert [m for m in sent if m.arbitration_id == 0x182] == []
+    twin.tick(t0 + 0.04)
+    assert [m.arbitration_id for m in sent if m.arbitration_id == 0x182] == [0x182]
+    twin.handle(_frame(0x000, bytes([0x80, 2])), t0)  # pre-operational: PDOs ignored
+    sent.clear()
+    rpdo(2, 0x2F, 3000)
+    rpdo(2, 0x3F, 3000)
+    assert fl_s.target == 2000 and sent == []
+
+
+def test_twin_sdo_reads_the_live_objects() -> None:
+    """0x6041 statusword, 0x603F error code, 0x606C velocity / 0x6064 position actual value
+    by SDO: the emulated drive's live values, not the EDS defaults."""
+    twin, sent = _twin()
+    twin.tick(0.0)
+    m = twin.models[0]
+    m.speed, m.angle = 0.5, 0.25
+    ax_t, ax_s = twin.axes[0], twin.axes[1]
+    for cw in (0x06, 0x07, 0x0F):
+        ax_t.dev.controlword(cw)
+    ax_s.dev.fault(0x5530)
+
+    def upload(node: int, index: int, sub: int = 0) -> int:
+        sent.clear()
+        req = bytes([0x40, index & 0xFF, index >> 8, sub, 0, 0, 0, 0])
+        twin.handle(_frame(0x600 + node, req), 0.0)
+        (resp,) = [m for m in sent if m.arbitration_id == 0x580 + node]
+        data = bytes(resp.data)
+        assert data[0] & 0xE0 == 0x40 and data[0] & 0x02, data.hex()  # expedited upload
+        size = 4 - ((data[0] >> 2) & 0x3) if data[0] & 0x01 else 4
+        return int.from_bytes(data[4 : 4 + size], "little", signed=index in (0x606C, 0x6064))
+
+    assert upload(1, 0x6041) & 0x6F == 0x27 and upload(1, 0x6041) == ax_t.dev.statusword
+    assert upload(2, 0x6041) == ax_s.dev.statusword and upload(2, 0x603F) == 0x5530
+    s_t, s_s = ax_t.cfg.scaling, ax_s.cfg.scaling
+    assert upload(1, 0x606C) == int(s_t.speed_to_raw(0.5).raw) != 0
+    assert upload(2, 0x6064) == int(s_s.angle_to_raw(0.25).raw) != 0
+    assert upload(1, 0x6064) == 0 and upload(2, 0x606C) == 0  # not that axis' quantity
