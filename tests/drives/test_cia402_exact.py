@@ -702,3 +702,36 @@ def test_twin_sdo_reads_the_live_objects() -> None:
     assert upload(1, 0x606C) == int(s_t.speed_to_raw(0.5).raw) != 0
     assert upload(2, 0x6064) == int(s_s.angle_to_raw(0.25).raw) != 0
     assert upload(1, 0x6064) == 0 and upload(2, 0x606C) == 0  # not that axis' quantity
+
+
+def test_startup_frames_of_each_axis_hold_the_steering_where_it_is(
+    make_bus: Callable[[], can.BusABC],
+) -> None:
+    """NMT reset communication, (SDO job), NMT start, then shutdown 0x06, switch on 0x07,
+    enable operation 0x0F; a steering axis' target in those RPDOs is its actual position
+    (it does not move while enabling), a traction axis' is 0."""
+    loop = Loop(make_bus, DrivesConfig(protocol="cia402", sdo_timeout=3.0))
+    for i, m in enumerate(loop.models):
+        m.angle = 0.1 * (i + 1)
+    sent: list[tuple[float, can.Message]] = []
+    net = loop.drives.network  # type: ignore[attr-defined]
+    forward = net._send_frame
+    net._send_frame = lambda m: (sent.append((loop.t, m)), forward(m))
+    assert loop.until(lambda: loop.drives.ready, 3.0) < 3.0, loop.faults
+    last = max(t for t, _ in sent)  # the tick that saw READY, and its first set-points
+    sent = [(t, m) for t, m in sent if t < last]
+    for i, ax in enumerate(loop.drives.axes):  # type: ignore[attr-defined]
+        n = ax.cfg.node_id
+        nmt = [bytes(m.data) for _, m in sent if m.arbitration_id == 0 and m.data[1] == n]
+        assert nmt == [bytes([0x82, n]), bytes([0x01, n])]
+        cws = [
+            struct.unpack("<Hi", bytes(m.data)) for _, m in sent if m.arbitration_id == 0x200 + n
+        ]
+        s = ax.cfg.scaling
+        hold = 0 if ax.kind == "traction" else int(s.angle_to_raw(0.1 * (i // 2 + 1)).raw)
+        assert hold != 0 or ax.kind == "traction"
+        assert cws == [(0x06, hold), (0x07, hold), (0x0F, hold)], ax.name
+    hb = [t for t, m in sent if m.arbitration_id == 0x77F]
+    assert hb[:2] == [0.0, 0.05] and all(
+        bytes(m.data) == b"\x05" for _, m in sent if m.arbitration_id == 0x77F
+    )
