@@ -77,8 +77,26 @@ def _deselect_for_mutant(config: pytest.Config, items: list[pytest.Item]) -> Non
         items[:] = keep
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config: pytest.Config) -> None:
+    """``-n N``/``-n auto`` without ``--dist``: pytest-xdist's work stealing, not ``load``.
+
+    ``load`` hands each worker fixed batches, so one worker can be left with the long tests
+    queued while the other is idle; an idle worker steals half of the other's queue.
+    """
+    option = config.option
+    if getattr(option, "numprocesses", None) and getattr(option, "dist", "no") == "no":
+        option.dist = "worksteal"
+
+
+@pytest.hookimpl(trylast=True)  # after pytest's own ordering (by fixture parameters)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     _deselect_for_mutant(config, items)
+    # the files with a test marked slow first (whole files, so that their module fixtures are
+    # made once; a stable sort: the order is otherwise unchanged): the suite's last tests are
+    # short, and no worker waits on one long test at the end
+    slow = {item.path for item in items if item.get_closest_marker("slow") is not None}
+    items.sort(key=lambda item: item.path not in slow)
     if vcan_available():
         return
     skip = pytest.mark.skip(

@@ -76,6 +76,7 @@ def test_breakdown_covers_the_phases() -> None:
     )
 
 
+@pytest.mark.slow
 def test_startup_child_and_no_matplotlib() -> None:
     r = bench.measure_startup(runs=1, frames=30)
     assert r["matplotlib_imported"] is False
@@ -84,6 +85,7 @@ def test_startup_child_and_no_matplotlib() -> None:
     assert r["rss_mb"] > 10 and r["rss_peak_mb"] >= r["rss_mb"]
 
 
+@pytest.mark.slow
 def test_controller_command_imports_no_plotting() -> None:
     code = (
         "import sys\n"

@@ -51,6 +51,7 @@ def test_a_programming_error_is_not_swallowed(monkeypatch: pytest.MonkeyPatch) -
         main(["sim", "--duration", "1"])
 
 
+@pytest.mark.slow
 def test_a_programming_error_in_a_process_prints_its_traceback(tmp_path: Path) -> None:
     code = (
         "import sys, hilbridge.core.simulate as s\n"

@@ -378,6 +378,7 @@ os._exit(3)  # killed: no close()
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
 def test_crashed_run_leaves_a_readable_partial_log(tmp_path: Path, suffix: str) -> None:
     path = tmp_path / f"crash{suffix}"
@@ -396,6 +397,7 @@ def test_crashed_run_leaves_a_readable_partial_log(tmp_path: Path, suffix: str) 
 # --------------------------------------------------------------------------- python-can tools
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
 def test_python_can_tools_accept_our_logs(tmp_path: Path, suffix: str) -> None:
     msgs = [m for m in sample_messages(200)]

@@ -61,6 +61,7 @@ def record(make_bus: Callable[[], can.BusABC], path: Path, protocol: str, second
         controller.drives.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("protocol", ["cia402", "odrive"])
 def test_rerun_reproduces_the_setpoints_and_finds_a_flipped_bit(
     make_bus: Callable[[], can.BusABC],

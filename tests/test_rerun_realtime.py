@@ -156,6 +156,7 @@ def test_timing_decided_from_the_capture() -> None:
     assert math.isfinite(d.rate_hz or 0.0)
 
 
+@pytest.mark.slow
 def test_capture_with_a_sensor_outage_converted_by_logconvert_reruns_exactly(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

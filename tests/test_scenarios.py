@@ -138,6 +138,7 @@ def outage_base() -> object:
     return baseline(cfg, [BY_NAME["sensor_outage"]])
 
 
+@pytest.mark.slow
 def test_sensor_outage_resumes_where_the_robot_stopped(outage_base: object) -> None:
     """0.5 s without the sensor: with "hold" the path resumes; "catch_up" races after it."""
     from hilbridge.core.params import ControllerParams, TrajectorySpec
@@ -157,6 +158,7 @@ def test_sensor_outage_resumes_where_the_robot_stopped(outage_base: object) -> N
     assert hold.rms_after_recovery < 0.3 * catch.rms_after_recovery, (hold, catch)
 
 
+@pytest.mark.slow
 def test_sensor_outage_error_is_back_within_two_seconds(outage_base: object) -> None:
     """Issue 15: 0.5 s without the sensor at 12 s (the controller converged), ``hold``: the
     true error is back under 2x the fault-free ``rms_ss`` within 2 s of the sensor's return

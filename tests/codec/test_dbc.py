@@ -124,6 +124,7 @@ def test_resolution_and_ranges(db: cantools.database.can.Database) -> None:
     }
 
 
+@pytest.mark.slow
 def test_cantools_dump_lists_every_message(db: cantools.database.can.Database) -> None:
     out = subprocess.run(
         [sys.executable, "-m", "cantools", "dump", str(DBC)],
@@ -136,6 +137,7 @@ def test_cantools_dump_lists_every_message(db: cantools.database.can.Database) -
         assert f"Name:           {m.name}" in out
 
 
+@pytest.mark.slow
 def test_cantools_decode_reads_a_candump_log(tmp_path: Path) -> None:
     codec = Codec()
     log = tmp_path / "run.log"

@@ -113,6 +113,7 @@ def test_which_signals_have_a_struct_layout() -> None:
         codec.setpoint_encoder(0x10, "Set_Input_Vel", "Input_Pos")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("node_ids", [None, (0, 5, 63)], ids=["default", "generated"])
 def test_setpoint_encoder_equals_encode(node_ids: tuple[int, ...] | None) -> None:
     """Every signal with a layout, every node, thousands of values: the same message."""

@@ -23,6 +23,7 @@ from hilbridge.config import (
 )
 
 
+@pytest.mark.slow
 def test_controller_process_imports_no_matplotlib() -> None:
     code = (
         "import sys, hilbridge.cli, hilbridge.commands.controller, hilbridge.nodes.controller;"
@@ -34,6 +35,7 @@ def test_controller_process_imports_no_matplotlib() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 
 
+@pytest.mark.slow
 def test_controller_exits_cleanly_on_sigterm_with_json(channel: str, tmp_path: Path) -> None:
     # wait for sd_notify READY=1 (sent once the signal handlers are in place), then SIGTERM
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)

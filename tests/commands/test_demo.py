@@ -25,6 +25,7 @@ DEMO_KEYS = {
 }
 
 
+@pytest.mark.slow
 def test_demo_json_log_and_plot(
     tmp_path: Path, channel: str, capsys: pytest.CaptureFixture[str]
 ) -> None:

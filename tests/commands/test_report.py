@@ -18,6 +18,7 @@ from hilbridge.logs import read_log
 PNGS = ("path.png", "errors.png", "wheels.png", "observer.png", "rejections.png")
 
 
+@pytest.mark.slow
 def test_report_of_a_demo_log(demo_logs: Callable[[str], Path], tmp_path: Path) -> None:
     log = demo_logs(".blf")
     out = tmp_path / "rep"
@@ -103,6 +104,7 @@ def test_report_other_dbc_and_empty_log(
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_candump_log_of_hilbridge_frames(tmp_path: Path) -> None:
     """A capture by candump -L (no direction, no sidecar) of a few position frames."""
     codec = Codec()
@@ -232,6 +234,7 @@ def test_another_runs_sidecar_is_refused_unless_forced(
     assert cli(["report", str(log), "-o", str(tmp_path / "own"), "--no-plots"]) == 0
 
 
+@pytest.mark.slow
 def test_without_a_sidecar_no_tracking_error_is_made_up(
     demo_logs: Callable[[str], Path], tmp_path: Path
 ) -> None:

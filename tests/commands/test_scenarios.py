@@ -9,6 +9,7 @@ import pytest
 from hilbridge.cli import main
 
 
+@pytest.mark.slow
 def test_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["scenarios", "--only", "repeated_counter", "--json", "--start", "2"])
     out = json.loads(capsys.readouterr().out)

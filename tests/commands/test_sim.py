@@ -107,6 +107,7 @@ def test_sim_refuses_an_unknown_plot_format_before_running(
     assert cap.out == "" and "unknown image format 'xyz'" in cap.err and "png" in cap.err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("tty", "quiet"), [(False, False), (True, True), (True, False)])
 def test_progress_and_wrote_lines_only_on_a_terminal(
     tmp_path: Path,

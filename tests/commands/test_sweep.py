@@ -133,6 +133,7 @@ def test_config_and_set_change_the_base_configuration(
     assert "controller.no_such" in _one_error_line(capsys)
 
 
+@pytest.mark.slow
 def test_local_run_resume_csv_and_report(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -191,6 +192,7 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(tmp_path: Path) -> None
     assert len(rows) == 24 and kept <= {r["row_id"] for r in rows}
 
 
+@pytest.mark.slow
 def test_the_controller_never_imports_dask_or_pyarrow() -> None:
     # the sweep modules add no dask / pyarrow import to the controller's (pandas, which
     # the dev extra's asammdf brings in, may load pyarrow on its own: not on a board)

@@ -77,6 +77,7 @@ def test_same_seed_same_numbers_other_seed_different() -> None:
     assert not np.array_equal(a.x_meas, c.x_meas)
 
 
+@pytest.mark.slow
 def test_motion_prefilter_adds_no_lag_cv_lags() -> None:
     none = summary(_sim(prefilter="none"))
     motion = summary(_sim(prefilter="motion"))

@@ -118,6 +118,7 @@ def test_reconfigures_an_up_interface_with_other_settings(rig: Rig) -> None:
     assert rig.state()["can0"]["bitrate"] == 250000
 
 
+@pytest.mark.slow
 def test_fd_and_back(rig: Rig) -> None:
     rig.set_state(_can0())
     assert rig.run("-d", "2000000", "can0").returncode == 0

@@ -86,6 +86,7 @@ def _measure(step: Callable[[int], None]) -> tuple[int, int, int, list[str]]:
     return n1 - n0, cyclic, grown, top
 
 
+@pytest.mark.slow
 def test_controller_tick_leaves_no_object(bus: Callable[[str], can.BusABC]) -> None:
     channel = f"test-alloc-c-{os.getpid()}-{next(_ids)}"
     b = bus(channel)  # nobody else on the channel: the commands go nowhere, as in a re-run
@@ -120,6 +121,7 @@ def test_controller_tick_leaves_no_object(bus: Callable[[str], can.BusABC]) -> N
     assert grown <= 4096, (grown, top)
 
 
+@pytest.mark.slow
 def test_robot_period_leaves_no_object(bus: Callable[[str], can.BusABC]) -> None:
     channel = f"test-alloc-r-{os.getpid()}-{next(_ids)}"
     r_bus, c_bus = bus(channel), bus(channel)

@@ -72,6 +72,7 @@ class Pair:
         return summary
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("protocol", ["cia402", "odrive"])
 def test_eight_axes_start_then_the_robot_tracks(
     make_bus: Callable[[], can.BusABC], protocol: str
@@ -104,6 +105,7 @@ FAULTS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("protocol", "fault", "kind", "limit"), FAULTS)
 def test_injected_fault_safe_stop_within_the_configured_time(
     make_bus: Callable[[], can.BusABC], protocol: str, fault: str, kind: str, limit: float
@@ -147,6 +149,7 @@ def test_injected_fault_safe_stop_within_the_configured_time(
         )
 
 
+@pytest.mark.slow
 def test_recovery_is_explicit_and_rate_limited(make_bus: Callable[[], can.BusABC]) -> None:
     pair = Pair(make_bus, DrivesConfig(protocol="cia402"), drive_recovery_interval=1.0)
     c = pair.controller
@@ -191,6 +194,7 @@ def test_recovery_requested_from_outside_the_loop(make_bus: Callable[[], can.Bus
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("protocol", ["cia402", "odrive"])
 def test_dead_controller_every_drive_at_zero_within_consumer_time_plus_ramp(
     make_bus: Callable[[], can.BusABC], protocol: str

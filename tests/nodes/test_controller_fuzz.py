@@ -11,6 +11,7 @@ import itertools
 import math
 
 import can
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -133,6 +134,7 @@ _ENC_A, _ENC_B = Codec(), Codec()
 any_frame = st.one_of(messages(), protected_payloads(), encoded_frames())
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(any_frame, min_size=1, max_size=20))
 def test_decode_never_raises(msgs: list[can.Message]) -> None:
@@ -161,6 +163,7 @@ def test_decode_never_raises(msgs: list[can.Message]) -> None:
 _RX = Codec()
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.lists(

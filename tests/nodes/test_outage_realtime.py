@@ -12,6 +12,7 @@ benchmarks/bench_realtime.py --outage 12:0.5``.)
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from cosim import cosim_pair  # tests/ is on pythonpath (pyproject)
 
 from hilbridge.core.params import ControllerParams
@@ -45,6 +46,7 @@ def run(outage: bool) -> tuple[np.ndarray, np.ndarray, float, int]:
         return t, err, rms, stops
 
 
+@pytest.mark.slow
 def test_error_is_back_within_two_seconds_of_the_return() -> None:
     _, _, rms_free, stops_free = run(outage=False)
     t, err, _, stops = run(outage=True)

@@ -6,6 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 from figure_checks import check_figure
 
 from hilbridge.logs import read_log
@@ -42,6 +43,7 @@ def test_zero_errors_are_left_out_and_counted(demo_logs: Callable[[str], Path]) 
     assert f"{zeros} zero values not drawn" in ctl.get_label()
 
 
+@pytest.mark.slow
 def test_without_a_sidecar_no_reference_is_made_up(
     demo_logs: Callable[[str], Path], tmp_path: Path
 ) -> None:

@@ -63,6 +63,7 @@ def test_a_run_that_raises_is_a_row_with_the_error(monkeypatch: pytest.MonkeyPat
     assert math.isnan(r["rms_ss"]) and r["ticks"] == -1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides",
     [
