@@ -723,3 +723,116 @@ def test_rerun_command_times_a_capture_with_its_dbc(
     assert out["timing"]["mode"] == "realtime" and out["timing"]["rate_hz"] == 20.0
     assert out["mismatches"] == 0 and out["matched"] == out["recorded"] > 0
     assert status == 0
+
+
+def _timed(times: list[float], answers: list[float | None], counters: list[int] | None = None):
+    """Position frames at ``times`` (E2E counters ``counters``, default 0, 1, ...), each
+    answered by a command ``answers[i]`` s later (None: no answer)."""
+    codec = Codec()
+    cmd = next(iter(codec.command_ids.values()))
+    out = []
+    for i, t in enumerate(times):
+        c = counters[i] if counters is not None else i
+        pos = codec.encode(PositionFrame(*_xy(i)), counter=c % 16).message
+        out.append(_msg(pos.arbitration_id, bytes(pos.data), rx=True, t=t))
+        a = answers[i]
+        if a is not None:
+            out.append(_msg(cmd, bytes([i % 256]) * 8, rx=False, t=t + a))
+    return out
+
+
+def test_decide_timing_lockstep_decisions_say_auto() -> None:
+    from hilbridge.rerun import decide_timing
+
+    fast = decide_timing(_capture(20, 0.004, 0.0039), PERIOD)
+    paced = decide_timing(_capture(20, PERIOD, 0.0099), PERIOD)
+    assert (fast.source, paced.source) == ("auto", "auto")
+    d = decide_timing(_capture(20, 0.05, 0.002), PERIOD)
+    assert d.evidence.startswith("positions every 50.00 ms (median; 0.0 % off")
+
+
+def test_decide_timing_idle_is_the_median_answer() -> None:
+    """Idle 80 % after 10 answers, 40 % after 9: the median (80 %) says real time."""
+    from hilbridge.rerun import decide_timing
+
+    n = 20
+    answers = [0.002 if i % 2 == 0 else 0.006 for i in range(n)]  # 10 quick, 10 slow
+    answers[-1] = None  # (the last position's answer is no pair)
+    answers[-2] = 0.002
+    d = decide_timing(_timed([i * PERIOD for i in range(n)], answers), PERIOD)
+    assert d.mode == "realtime" and "the bus idle 80 % of the time" in d.evidence
+
+
+def test_decide_timing_idle_60_percent_is_real_time() -> None:
+    """Exactly 60 % idle (binary fractions: exact) is enough."""
+    from hilbridge.rerun import decide_timing
+
+    p = 0.625
+    d = decide_timing(_timed([i * p for i in range(12)], [0.25] * 12), p)
+    assert d.mode == "realtime" and "idle 60 %" in d.evidence
+
+
+def test_decide_timing_positions_only_with_jitter_is_lockstep() -> None:
+    """No answers to judge idling by: only a regular spacing (within 5 %) is a clock."""
+    from hilbridge.rerun import decide_timing
+
+    times = [0.0]
+    for i in range(19):  # 8, 10, 13 ms, ...: 20 % off a whole number of the median 10 ms
+        times.append(times[-1] + (0.008, 0.010, 0.013)[i % 3])
+    d = decide_timing(_timed(times, [None] * 20), PERIOD)
+    assert "(median; 20.0 % off" in d.evidence
+    assert d.mode == "lockstep" and d.evidence.endswith(": paced by the machine")
+
+
+def test_decide_timing_positions_at_one_instant_are_not_judged_idle() -> None:
+    """Two position frames with one timestamp (and an answer then): no idle ratio there."""
+    from hilbridge.rerun import decide_timing
+
+    times = [i * PERIOD for i in range(20)]
+    times[5] = times[4]
+    answers: list[float | None] = [0.002] * 20
+    answers[4] = 0.0
+    d = decide_timing(_timed(times, answers), PERIOD)
+    assert d.mode == "realtime" and "the bus idle 80 % of the time" in d.evidence
+
+
+def test_decide_timing_rate_from_the_counters_not_the_spacing() -> None:
+    """Every other position lost on its way (counters step 2): the sensor still runs at the
+    configured 100 Hz, though the frames come 20 ms apart."""
+    from hilbridge.rerun import decide_timing
+
+    n = 20
+    d = decide_timing(
+        _timed([i * 0.02 for i in range(n)], [0.002] * n, [2 * i for i in range(n)]), PERIOD
+    )
+    assert d.mode == "realtime" and d.rate_hz is None
+    # 10 positions: too few pairs for the counters; the spacing gives the rate
+    d10 = decide_timing(_capture(10, 0.05, 0.002), PERIOD)
+    assert d10.mode == "realtime" and d10.rate_hz == pytest.approx(20.0)
+
+
+def test_sensor_rate_reads_past_a_rejected_frame_and_takes_the_median() -> None:
+    from hilbridge.rerun import sensor_rate
+
+    log = _capture(14, 0.05, 0.002)
+    pos = [i for i, m in enumerate(log) if m.arbitration_id == Codec().position_id]
+    m = log[pos[1]]
+    log[pos[1]] = _msg(
+        m.arbitration_id, bytes([m.data[0] ^ 1]) + bytes(m.data[1:]), True, m.timestamp
+    )
+    assert sensor_rate(log) == 20.0
+    # 6 periods of 50 ms and 5 of 40 ms: the median is 50 ms
+    times = [0.0]
+    for i in range(11):
+        times.append(times[-1] + (0.05 if i % 2 == 0 else 0.04))
+    assert sensor_rate(_timed(times, [None] * 12)) == 20.0
+
+
+def test_sensor_rate_skips_pairs_without_time_between_them() -> None:
+    from hilbridge.rerun import sensor_rate
+
+    times = [0.05 * i for i in range(20)]
+    for i in range(2, 16, 2):
+        times[i] = times[i - 1]  # stamped at one instant (a coarse clock)
+    # 7 pairs at one instant (skipped), 7 of 100 ms, 5 of 50 ms: the median is 100 ms
+    assert sensor_rate(_timed(times, [None] * 20)) == 10.0
