@@ -151,3 +151,72 @@ def test_a_command_delayed_less_than_the_watchdog_counts_from_its_arrival(channe
     tripped = [s.t for s in robot.samples if all(s.watchdog)]
     # the watchdog (3 periods) counts from the arrival, not from the late handling
     assert tripped[0] == pytest.approx(t_rx + 4 * robot.period, abs=1e-9)
+
+
+@pytest.mark.parametrize("stall", [0.0, 0.3])
+def test_a_stall_while_waiting_for_the_controller_does_not_trip_the_twin(
+    channel: str, monkeypatch: pytest.MonkeyPatch, stall: float
+) -> None:
+    """The controller's frames that waited in the queue over a robot stall feed the drives'
+    watchdog before the twin judges it (i12d's finding in the VM: ODrive axis watchdogs
+    expired, CiA 402 consumers tripped, in INIT). An ODrive axis in closed loop, fed every
+    20 ms; the robot, waiting for the controller's heartbeat, stalls 0.3 s (the watchdog is
+    150 ms) while the feed goes on into its queue (stall 0: the same without the stall).
+    The old order (tick, then drain) judged the watchdog on the feed before the stall and
+    tripped at the first tick after it."""
+    import types
+
+    import hilbridge.nodes.robot as robot_module
+    from hilbridge.codec import NODE_CONTROLLER, HeartbeatFrame
+    from hilbridge.codec.odrive import AXIS_STATE_CLOSED_LOOP_CONTROL, OdriveCodec
+    from hilbridge.drives.config import DrivesConfig
+
+    clock = ManualClock(100.0)  # the wait's clock (time.monotonic) and the bus's stamps
+    monkeypatch.setattr(
+        robot_module,
+        "time",
+        types.SimpleNamespace(monotonic=clock, sleep=clock.advance, time=clock),
+    )
+    config = DrivesConfig(protocol="odrive")
+    node = config.axes()[0][2].node_id  # FL traction
+    odrive = OdriveCodec()
+    ours = Codec()
+    c_bus = open_bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    t0, stall_at, end = clock.t, clock.t + 0.3, clock.t + 1.0
+    script = {"next": t0, "stalled": False}
+
+    def send(msg: can.Message) -> None:
+        msg.timestamp = clock.t
+        c_bus.send(msg)
+
+    def controller_until(t_end: float) -> None:
+        """The controller's frames due up to ``t_end``: closed loop first, then the feed."""
+        while script["next"] <= t_end:
+            clock.t = max(clock.t, script["next"])
+            if script["next"] == t0:
+                send(odrive.encode(node, "Set_Axis_State", Axis_Requested_State=8))
+            send(odrive.encode(node, "Set_Input_Vel", Input_Vel=0.0, Input_Torque_FF=0.0))
+            script["next"] += 0.02
+        if t_end >= end:
+            send(ours.encode(HeartbeatFrame(NODE_CONTROLLER, 0, 1)).message)
+
+    def advance(dt: float) -> None:
+        t_end = clock.t + dt
+        if not script["stalled"] and t_end >= stall_at:
+            script["stalled"] = True  # the robot process stops for 0.3 s; frames queue up
+            t_end += stall
+        controller_until(t_end)
+        clock.t = t_end
+
+    r_bus = ClockedBus(open_bus(interface="virtual", channel=channel), advance, "stall-wait")
+    try:
+        controller_until(t0)
+        robot = RobotNode(r_bus, drives=config, wait_for_controller=5.0, rx_clock=clock)
+        robot._wait_controller(threading.Event())
+    finally:
+        r_bus.shutdown()
+        c_bus.shutdown()
+    twin = robot.twin
+    assert robot.controller_seen and script["stalled"]
+    assert twin.axes[0].state == AXIS_STATE_CLOSED_LOOP_CONTROL  # type: ignore[attr-defined]
+    assert twin.watchdog_trips == 0 and twin.axes[0].error == 0  # type: ignore[attr-defined]

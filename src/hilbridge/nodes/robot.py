@@ -65,6 +65,9 @@ _UNITS = tuple(DriveUnit)
 _TWIN = object()
 #: Real time, while the robot waits for the controller: how often the drive twin ticks (s).
 _TWIN_TICK = 0.005
+#: While the robot waits: most frames taken from the queue before one tick of the twin (a
+#: flood must not hold the tick off for ever).
+_DRAIN_MAX = 256
 
 
 @dataclass(frozen=True)
@@ -476,6 +479,14 @@ class RobotNode:
                 # slow machine must keep up with the frames.
                 next_tick = time.monotonic() + _TWIN_TICK
                 self._twin_wait = 0.0 if self.lockstep else time.monotonic() - wait0
+                # first what waits in the queue (a robot back from a stall finds the
+                # controller's frames there), at the twin's clock now; then the tick, so
+                # that heartbeats and watchdogs are judged on the frames that came
+                for _ in range(_DRAIN_MAX):
+                    item = self._recv(0.0)
+                    if item is None:
+                        break
+                    self._handle(item)
                 twin.tick(self.t + self._twin_wait)
                 self._pending.clear()
                 self._answered.clear()
