@@ -10,6 +10,7 @@ from pathlib import Path
 
 import can
 import cantools
+import pytest
 
 from hilbridge.codec import Codec, DriveStatusFrame, DriveUnit, WheelCommandFrame
 from hilbridge.drives.base import Traffic
@@ -95,3 +96,69 @@ def test_feedback_states_of_each_status() -> None:
     ]
     assert [a.value for a in d.feedback()[:2]] == [0.5, 0.125]
     assert not math.isnan(d.feedback()[2].value)
+
+
+def _status(unit: int, watchdog: bool = False, fault: bool = False) -> DriveStatusFrame:
+    return DriveStatusFrame(DriveUnit(unit), 0.0, 0.0, not fault, watchdog, False, fault)
+
+
+def test_status_timeout_is_the_heartbeat_loss_at_least_three_status_periods(
+    tmp_path: Path,
+) -> None:
+    """DriveStatus every HilTickDivider = 2 sensor periods (dbc/hilbridge.dbc); without one,
+    every GenMsgCycleTime (20 ms) in sensor periods."""
+    quick = DrivesConfig(drive_heartbeat_ms=10, heartbeat_loss_ms=20)
+    send = lambda m: None  # noqa: E731
+    assert DbcDrives(quick, send).status_timeout == pytest.approx(3 * 2 * 0.01)  # 100 Hz
+    assert DbcDrives(quick, send, period=0.05).status_timeout == pytest.approx(0.3)
+    assert DbcDrives.for_node(quick, send, Codec(), period=0.05).status_timeout == pytest.approx(
+        0.3
+    )  # type: ignore[attr-defined]
+    assert DbcDrives(DrivesConfig(), send, period=0.01).status_timeout == pytest.approx(0.15)
+    assert DbcDrives(quick, send, period=0.005).status_timeout == pytest.approx(0.03)
+    text = DBC.read_text()
+    line = f'BA_ "HilTickDivider" BO_ {0x120} 2;\n'
+    assert line in text
+    other = tmp_path / "no-divider.dbc"
+    other.write_text(text.replace(line, ""))
+    d = DbcDrives(quick, send, Codec(other), period=0.005)
+    assert d.status_timeout == pytest.approx(3 * 4 * 0.005)  # 20 ms = 4 periods
+
+
+def test_a_silent_wheel_is_lost_counted_from_the_first_status_of_any() -> None:
+    d = DbcDrives(DrivesConfig(), lambda m: None, period=0.01)  # status_timeout 0.15 s
+    d.command(0.0, [(0.5, 0.0)] * 4)
+    d.observe(_status(0), 0.25)  # the first status: FL
+    d.command(0.3, [(0.5, 0.0)] * 4)
+    d.observe(_status(0), 0.35)
+    d.command(0.4, [(0.5, 0.0)] * 4)  # 150 ms after the first status: not yet
+    assert d.poll_faults() == []
+    d.command(0.25 + 0.15 + 1 / 512, [(0.5, 0.0)] * 4, brake=True)  # braking: not checked
+    assert d.poll_faults() == []
+    now = 0.25 + 0.15 + 1 / 512
+    d.command(now, [(0.5, 0.0)] * 4)
+    faults = [(f.t, f.axis, f.kind, f.detail) for f in d.poll_faults()]
+    assert faults == [
+        (now, f"{u} drive unit", "heartbeat", f"DriveStatus_{u} missing for 152 ms")
+        for u in ("FR", "RL", "RR")
+    ]
+    d.command(1.35, [(0.5, 0.0)] * 4)  # FL's last status 1 s ago
+    assert [(f.axis, f.detail) for f in d.poll_faults()] == [
+        ("FL drive unit", "DriveStatus_FL missing for 1000 ms")
+    ]
+
+
+def test_only_a_status_after_the_first_command_arms_the_watchdog_check() -> None:
+    """A robot whose units tripped before this controller started (or report from before its
+    first command) does not stop it: a wheel acknowledges with Watchdog clear after the
+    controller's first command, and only then does a Watchdog set while driving count."""
+    d = DbcDrives(DrivesConfig(), lambda m: None, period=0.01)
+    for u in range(4):
+        d.observe(_status(u), 0.0)  # clear, but before any command
+    d.command(0.01, [(0.5, 0.0)] * 4)
+    d.observe(_status(1, watchdog=True), 0.02)
+    assert d.poll_faults() == []
+    d.observe(_status(1), 0.03)  # acknowledged
+    d.command(0.04, [(0.5, 0.0)] * 4)
+    d.observe(_status(1, watchdog=True), 0.05)
+    assert [(f.t, f.axis, f.kind) for f in d.poll_faults()] == [(0.05, "FR drive unit", "watchdog")]
