@@ -735,3 +735,28 @@ def test_startup_frames_of_each_axis_hold_the_steering_where_it_is(
     assert hb[:2] == [0.0, 0.05] and all(
         bytes(m.data) == b"\x05" for _, m in sent if m.arbitration_id == 0x77F
     )
+
+
+def test_twin_setpoint_per_wheel_and_state() -> None:
+    """What the robot commands its wheel models with: the targets of enabled axes (a
+    disabled traction axis gives no speed, a disabled steering axis holds its angle, as does
+    a non-finite target); enabled only with both axes in OPERATION ENABLED."""
+    twin, _ = _twin()
+    twin.tick(0.0)
+    for i, ax in enumerate(twin.axes):
+        ax.target = 1000.0 * (i + 1) * (-1) ** i
+        twin.models[i // 2].angle = 0.05 * (i // 2 + 1)
+        if i not in (2, 5):  # FR traction and RL steering stay disabled
+            for cw in (0x06, 0x07, 0x0F):
+                ax.dev.controlword(cw)
+    twin.axes[7].target = math.nan
+    got = [twin.setpoint(u) for u in range(4)]
+    t = [twin.axes[2 * u].cfg.scaling for u in range(4)]
+    s = [twin.axes[2 * u + 1].cfg.scaling for u in range(4)]
+    assert got == [
+        (t[0].raw_to_speed(1000.0), s[0].raw_to_angle(-2000.0), True),
+        (0.0, s[1].raw_to_angle(-4000.0), False),
+        (t[2].raw_to_speed(5000.0), twin.models[2].angle, False),
+        (t[3].raw_to_speed(7000.0), twin.models[3].angle, True),
+    ]
+    assert all(v != 0 for v in (got[0][0], got[0][1], got[1][1], got[2][0]))
