@@ -589,8 +589,31 @@ def test_controller_heartbeat_and_sync_periods(cyclic: bool) -> None:
         assert (got[-1][0] == 0x080) == cyclic
         d.tick(1.0 + 1 / 512)
         assert ids() == []
+        d.quick_stop(3.0)
+        got = ids()
+        assert (got[-1] == (0x080, b"")) == cyclic and len(got) == 8 + len(sync)
+        d.tick(3.0 + 1 / 512)  # the quick stop's SYNC restarted the SYNC period
+        assert ids() == [(0x764, b"\x05")]
+        d.tick(3.125)
+        assert ids() == sync
     finally:
         d.close()
+
+
+def test_close_cancels_the_queued_sdo_jobs() -> None:
+    """One SDO worker: the other axes' jobs wait in its queue; closing the backend cancels
+    them (each would otherwise wait out its SDO timeouts after the node stopped)."""
+    d = Cia402Drives(
+        DrivesConfig(protocol="cia402", sdo_timeout=0.3, sdo_retries=0), lambda m: None
+    )
+    d.tick(0.0)  # NMT reset communication
+    for n in NODES:
+        d.handle(_frame(0x700 + n, b"\x00"), 0.01)  # boot-up
+    d.tick(0.01)  # every axis' configuration job submitted
+    jobs = [ax.job for ax in d.axes]
+    assert all(j is not None for j in jobs) and d.configuring
+    d.close()
+    assert sum(1 for j in jobs if j.cancelled()) == 7  # type: ignore[union-attr]
 
 
 def test_twin_sdo_faults_and_inject() -> None:
@@ -622,7 +645,9 @@ def test_twin_sdo_faults_and_inject() -> None:
     assert twin.axes[4].dev.fault_code == 0x5530 and _out(sent, 0x080) == []
     twin.inject("silent", "RR", "steering")
     assert twin.axes[7].silent and not twin.axes[6].silent
-    twin.inject("power_cycle", "RR", now=3.0)
+    twin.axes[6].node.set_data(0x6060, 0, (3).to_bytes(1, "little"))
+    twin.inject("power_cycle", "RR", now=3.0)  # power-on: the application's values are lost
+    assert 0x6060 not in twin.axes[6].node.data_store
     assert _out(sent) == [(0x707, b"\x00")] and twin.axes[6].next_hb == 3.0
     with pytest.raises(ValueError, match="inject: CiA 402 has no fault 'axis_error'"):
         twin.inject("axis_error", "FL")
