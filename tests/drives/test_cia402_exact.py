@@ -604,7 +604,7 @@ def test_close_cancels_the_queued_sdo_jobs() -> None:
     """One SDO worker: the other axes' jobs wait in its queue; closing the backend cancels
     them (each would otherwise wait out its SDO timeouts after the node stopped)."""
     d = Cia402Drives(
-        DrivesConfig(protocol="cia402", sdo_timeout=0.3, sdo_retries=0), lambda m: None
+        DrivesConfig(protocol="cia402", sdo_timeout=2.0, sdo_retries=0), lambda m: None
     )
     d.tick(0.0)  # NMT reset communication
     for n in NODES:
@@ -612,8 +612,9 @@ def test_close_cancels_the_queued_sdo_jobs() -> None:
     d.tick(0.01)  # every axis' configuration job submitted
     jobs = [ax.job for ax in d.axes]
     assert all(j is not None for j in jobs) and d.configuring
-    d.close()
+    d.close()  # and does not wait for the running one (a drive that does not answer)
     assert sum(1 for j in jobs if j.cancelled()) == 7  # type: ignore[union-attr]
+    assert not jobs[0].done()  # type: ignore[union-attr]
 
 
 def test_twin_sdo_faults_and_inject() -> None:
