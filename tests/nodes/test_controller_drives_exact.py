@@ -335,7 +335,7 @@ def test_manual_policy_never_recovers_by_itself(rig: Callable[..., Rig]) -> None
 def test_real_time_services_the_drives_at_most_every_interval(rig: Callable[..., Rig]) -> None:
     r = rig(lockstep=False)
     ticks = r.drives.named
-    for t in (0.0, 0.001, 0.0049, 0.005, 0.0051, 0.0099, 0.0101):
+    for t in (0.0, 0.0, 0.001, 0.0049, 0.005, 0.005, 0.0051, 0.0099, 0.0101):
         r.clock.t = t
         r.node.poll(0.0)
     assert [c[1] for c in ticks("tick")] == [0.0, 0.005, pytest.approx(0.0101)]

@@ -922,3 +922,18 @@ def test_poll_waits_at_most_its_timeout_else_until_the_timer(
     r.node.poll(1.0)
     assert waits[0::2] == [0.005, pytest.approx(due), pytest.approx(due)]
     assert waits[1::2] == [0.0, 0.0, 0.0]  # (each time one more look, without waiting)
+
+
+def test_a_timer_exactly_one_and_a_half_periods_late_takes_the_later_deadline(
+    rig: Callable[..., Rig],
+) -> None:
+    """The boundary of "the last deadline more than half a period before now": woken 1.5
+    periods after a deadline, the tick is the next one's (binary fractions: exact)."""
+    r = rig(lockstep=False, params=ControllerParams(rate_hz=64.0))
+    p = 1 / 64
+    for k in range(3):
+        r.position(k, *_xy(k), at=k * p)
+    r.node._deadline = 1.0  # (a deadline on a binary fraction)
+    r.node.on_timer(1.0 + 1.5 * p)
+    assert r.node._deadline == 1.0 + 2 * p
+    assert r.node.safety.transitions[-1].t == 1.0 + p
