@@ -937,3 +937,55 @@ def test_a_timer_exactly_one_and_a_half_periods_late_takes_the_later_deadline(
     r.node.on_timer(1.0 + 1.5 * p)
     assert r.node._deadline == 1.0 + 2 * p
     assert r.node.safety.transitions[-1].t == 1.0 + p
+
+
+def test_poll_on_a_dead_bus_waits_a_bounded_time_and_reports_no_message(
+    rig: Callable[..., Rig], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The bus failed: poll neither spins nor blocks for ever: it waits its timeout (at most
+    a period), on the run's stop event when there is one, and processed no message."""
+    import threading
+
+    import hilbridge.nodes.controller as controller_module
+
+    r = rig(lockstep=False)
+    r.node.endpoint.down = True  # (what a failed receive sets)
+    monkeypatch.setattr(r.node.endpoint, "recv_message", lambda t=None: None)
+    slept: list[float] = []
+    monkeypatch.setattr(controller_module.time, "sleep", slept.append)
+    r.node._next_timer = 10.0  # (the INIT timer far away)
+    assert r.node.poll(0.003) is False
+    assert r.node.poll(None) is False
+    assert slept == [0.003, PERIOD]
+
+    class Stop(threading.Event):
+        waited: list[float | None] = []
+
+        def wait(self, timeout: float | None = None) -> bool:
+            Stop.waited.append(timeout)
+            return False
+
+    r.node._stop = Stop()
+    assert r.node.poll(0.004) is False
+    assert r.node.poll(None) is False
+    assert Stop.waited == [0.004, PERIOD] and slept == [0.003, PERIOD]
+
+
+def test_poll_makes_the_timers_tick_before_a_frame_that_came_after_its_deadline(
+    rig: Callable[..., Rig], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    r = rig(lockstep=False, timestamps=True)
+    for k in range(3):
+        _stamped(r, k, TS0 + k * PERIOD, k * PERIOD)
+    deadline = r.node._deadline
+    assert deadline is not None
+    late = r.robot.encode(PositionFrame(*_xy(4)), counter=4).message
+    late.timestamp = TS0 + deadline + 0.001
+    queue = [late]
+    monkeypatch.setattr(
+        r.node.endpoint, "recv_message", lambda t=None: queue.pop() if queue else None
+    )
+    r.clock.t = deadline - 0.001  # read before the timer's wake-up: poll decides by event time
+    assert r.node.poll(0.0) is True
+    assert [t.action for t in r.node.ticks][3:] == ["coast", "track"]
+    assert r.node.timer_ticks == 1
