@@ -989,3 +989,28 @@ def test_poll_makes_the_timers_tick_before_a_frame_that_came_after_its_deadline(
     assert r.node.poll(0.0) is True
     assert [t.action for t in r.node.ticks][3:] == ["coast", "track"]
     assert r.node.timer_ticks == 1
+
+
+def test_a_counter_wrap_is_unwrapped_by_the_time_between_the_frames(
+    rig: Callable[..., Rig],
+) -> None:
+    """Real time: 20 frames lost (the counter wrapped: 5 -> 10 is 5 or 21 periods); the
+    21 periods between the frames' timestamps say which: k = 26."""
+    r = rig(
+        lockstep=False, timestamps=True, safety=SafetyParams(stale_periods=30, coast_periods=30)
+    )
+    for k in range(6):
+        _stamped(r, k, TS0 + k * PERIOD, k * PERIOD)
+    _stamped(r, 26, TS0 + 26 * PERIOD, 26 * PERIOD)
+    assert r.node.k == 26 and r.node.ticks[-1].t == pytest.approx(26 * PERIOD)
+    _stamped(r, 27, TS0 + 27 * PERIOD, 27 * PERIOD)
+    assert r.node.k == 27
+
+
+def test_on_position_without_an_event_time_uses_the_node_clock(rig: Callable[..., Rig]) -> None:
+    r = rig(lockstep=False)
+    for k in range(3):
+        r.clock.t = 5.0 + k * PERIOD
+        r.node.on_position(PositionFrame(*_xy(k), counter=k), t_rx=0.0)
+    assert r.node.k == 2 and r.node.safety.transitions[0].t == 5.0
+    assert r.node._last_event == pytest.approx(5.0 + 2 * PERIOD)
