@@ -13,9 +13,10 @@ import cantools
 import pytest
 
 from hilbridge.codec import Codec, DriveStatusFrame, DriveUnit, WheelCommandFrame
+from hilbridge.core.drive import DriveParams, DriveUnitModel
 from hilbridge.drives.base import Traffic
 from hilbridge.drives.config import DrivesConfig
-from hilbridge.drives.dbc import DbcDrives
+from hilbridge.drives.dbc import DbcDrives, DbcTwin
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "hilbridge.dbc"
 
@@ -162,3 +163,82 @@ def test_only_a_status_after_the_first_command_arms_the_watchdog_check() -> None
     d.command(0.04, [(0.5, 0.0)] * 4)
     d.observe(_status(1, watchdog=True), 0.05)
     assert [(f.t, f.axis, f.kind) for f in d.poll_faults()] == [(0.05, "FR drive unit", "watchdog")]
+
+
+# --------------------------------------------------------------------- the robot's twin
+
+
+def _dbc_twin(**kw: object) -> tuple[DbcTwin, list[can.Message], list[DriveUnitModel]]:
+    sent: list[can.Message] = []
+    models = [DriveUnitModel(DriveParams(), 0.01) for _ in range(4)]
+    return DbcTwin(DrivesConfig(), sent.append, models, **kw), sent, models  # type: ignore[arg-type]
+
+
+def test_twin_takes_the_nodes_codec_counter_and_period() -> None:
+    cfg, codec, sat = DrivesConfig(), Codec(), Counter[str]()
+    models = [DriveUnitModel(DriveParams(), 0.01) for _ in range(4)]
+    twin = DbcTwin.for_node(cfg, lambda m: None, models, codec, sat, 0.05)
+    assert isinstance(twin, DbcTwin) and twin.config is cfg
+    assert twin.codec is codec and twin.saturated is sat and twin.period == 0.05
+    alone, _, _ = _dbc_twin()
+    assert isinstance(alone.codec, Codec) and alone.codec is not codec
+    assert alone.saturated == Counter() and alone.period == 0.01 and alone.status_every == 2
+    assert [alone.setpoint(u) for u in range(4)] == [(0.0, 0.0, False)] * 4  # before any
+
+
+def test_twin_status_frames_carry_the_models_state() -> None:
+    sat: Counter[str] = Counter()
+    twin, sent, models = _dbc_twin(saturated=sat)
+    for u, m in enumerate(models):
+        m.command(0.0, 0.5 * (u + 1), 0.1 * (u + 1), enable=u != 1)
+        m.advance(0.0, 0.01)
+    models[3].command(0.0, 99.0, 0.0)  # beyond speed_max: the limit flag
+    models[3].advance(0.0, 0.01)
+    twin.tick(0.02)  # k = 2: a status period
+    got = [Codec().decode(m) for m in sent]
+    assert [type(f).__name__ for f in got] == ["DriveStatusFrame"] * 4
+    for f, m in zip(got, models, strict=True):
+        st = m.state
+        assert (f.speed, f.angle) == pytest.approx((st.speed, st.angle), abs=1e-3)  # type: ignore[union-attr]
+        assert (f.enabled, f.watchdog, f.limit, f.fault) == (
+            st.enabled,
+            st.watchdog,
+            st.limit,
+            False,
+        )  # type: ignore[union-attr]
+    assert got[3].limit and not got[1].enabled and got[0].enabled  # type: ignore[union-attr]
+    assert got[2].speed != 0 and got[2].angle != 0  # type: ignore[union-attr]
+    sent.clear()
+    twin.tick(0.03)  # k = 3: none
+    assert sent == [] and sat == Counter()
+    models[0].speed = 50.0  # beyond the DBC's +-10 m/s: saturated, counted
+    twin.tick(0.04)
+    assert sum(sat.values()) == 1
+
+
+def test_twin_fault_bit_stops_the_wheel_at_once() -> None:
+    twin, sent, models = _dbc_twin()
+    m = models[2]
+    m.command(0.0, 1.0, 0.3)
+    twin.inject("fault_bit", "RL", now=0.5)
+    assert (m.cmd_speed, m.cmd_angle, m.enable, m.last_command) == (0.0, 0.3, False, 0.5)
+    twin.inject("fault_bit", "RR")  # now defaults to 0
+    assert (models[3].cmd_speed, models[3].enable, models[3].last_command) == (0.0, False, 0.0)
+    twin.tick(0.0)
+    got = [Codec().decode(msg) for msg in sent]
+    assert [(f.fault, f.enabled) for f in got] == [(False, False)] * 2 + [(True, False)] * 2  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize(("attr", "want"), [("1", 1), (None, 2)])
+def test_status_every_without_a_cycle(tmp_path: Path, attr: str | None, want: int) -> None:
+    """HilTickDivider 1: every period; neither a divider nor a cycle time: every 2."""
+    text = DBC.read_text()
+    div = 'BA_ "HilTickDivider" BO_ 288 2;\n'
+    cyc = 'BA_ "GenMsgCycleTime" BO_ 288 20;\n'
+    text = text.replace(div, f'BA_ "HilTickDivider" BO_ 288 {attr};\n' if attr else "")
+    if attr is None:
+        text = text.replace(cyc, "")
+    path = tmp_path / "other.dbc"
+    path.write_text(text)
+    twin, _, _ = _dbc_twin(codec=Codec(path), period=0.01)
+    assert twin.status_every == want
