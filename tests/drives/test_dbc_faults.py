@@ -112,23 +112,28 @@ def test_status_timeout_is_heartbeat_loss_and_at_least_three_status_periods() ->
 
 def test_missing_status_counts_while_driving_from_the_first_status() -> None:
     drives = DbcDrives(DrivesConfig(), lambda msg: None, period=P)
-    drives.command(0.0, WHEELS)
-    drives.command(5.0, WHEELS)  # no status ever: nothing to time out
+
+    def tick(t: float, brake: bool = False) -> None:  # what the node does per tick
+        drives.command(t, WHEELS, brake)
+        drives.tick(t)
+
+    tick(0.0)
+    tick(5.0)  # no status ever: nothing to time out
     assert drives.poll_faults() == []
     _all(drives, 5.0)
     for t in (5.02, 5.04):
         for u in (DriveUnit.FL, DriveUnit.RL, DriveUnit.RR):  # FR falls silent after 5.0
             drives.observe(_status(u), t)
-    drives.command(5.15, WHEELS)  # 150 ms: not more than the timeout
-    drives.command(5.16, WHEELS, brake=True)  # braking: not counted
+    tick(5.15)  # 150 ms: not more than the timeout
+    tick(5.16, brake=True)  # braking: not counted
     assert drives.poll_faults() == []
-    drives.command(5.16, WHEELS)
+    tick(5.16)
     faults = drives.poll_faults()
     # (FL/RL/RR: 120 ms since 5.04, within the timeout)
     assert [str(f) for f in faults] == [
         "FR drive unit: heartbeat: DriveStatus_FR missing for 160 ms"
     ]
-    drives.command(5.3, WHEELS)
+    tick(5.3)
     assert [f.axis for f in drives.poll_faults()] == [
         f"{u} drive unit" for u in ("FL", "RL", "RR")
     ]  # FR raised once; the others now lost too
@@ -305,3 +310,42 @@ def test_lockstep_pair_watchdog_at_start_up_tracks_then_a_trip_stops_at_its_fram
     assert len(stops) == 1 and "FR drive unit: watchdog" in stops[0].reason
     assert stops[0].t == pytest.approx(k_status * P, abs=1e-12)  # the first status showing it
     assert ctrl.state is ControllerState.SAFE_STOP and ctrl.safety.drive_latched
+
+
+def test_node_that_stalled_with_statuses_in_its_queue_does_not_judge_them_late(
+    make_bus: Callable[[], can.BusABC],
+) -> None:
+    """Real time: the status timeout is judged at each tick's own time (its position frame's
+    event time), not when a node that stalled 0.3 s reads the frames queued meanwhile (the
+    old check at command time, on the node's clock, lost all four units; seen in the VM)."""
+    from hilbridge.timing import ManualClock
+
+    clock = ManualClock(50.0)
+    ctrl = ControllerNode(
+        make_bus(),
+        clock=clock,
+        timestamps=True,
+        notifier=SystemdNotifier(None),
+        brake_on_exit=False,
+    )
+    robot = Codec()
+
+    def frame(f: object, t: float) -> None:
+        msg = robot.encode(f).message  # type: ignore[arg-type]
+        msg.timestamp = 1000.0 + t  # the bus's receive stamp
+        ctrl.handle(msg, timer_first=None)
+
+    def period(k: int) -> None:
+        frame(PositionFrame(0.001 * k, 0.0), k * P)
+        if k % 2 == 0:
+            for u in DriveUnit:
+                frame(_status(u), k * P + 1e-4)
+
+    for k in range(50):  # handled as they come
+        clock.t = 50.0 + k * P + 2e-4
+        period(k)
+    clock.t = 50.0 + 0.8  # the node stalled: 0.3 s of frames wait in its queue
+    for k in range(50, 80):
+        period(k)
+    assert ctrl.safety.drive_faults == {} and ctrl.drives.ready
+    assert [t.to_state for t in ctrl.safety.transitions] == [ControllerState.TRACKING]

@@ -430,16 +430,19 @@ def test_a_fault_found_on_the_commands_stops_after_that_tick(
     r = loop_free(lockstep=True)
     for k in range(3):
         r.position(k)
-    assert r.drives.named("tick") == []  # nothing to do: not serviced
+    # (behaviour change, 2393efe: ticked once after each tick's commands, at the tick's
+    # time; not serviced: nothing else)
+    assert r.drives.named("tick") == [("tick", pytest.approx(k * PERIOD)) for k in range(3)]
     r.drives.fail_next_command = True
     r.position(3)
     assert r.node.state is ControllerState.SAFE_STOP
     assert r.node.safety.transitions[-1].reason == "drive: FR drive unit: watchdog: tripped"
     assert r.drives.named("quick_stop") == [("quick_stop", pytest.approx(3 * PERIOD))]
-    # latched: serviced after every tick (a recovery may come due)
+    # latched: serviced after every tick (a recovery may come due): the tick's own tick
+    # and the service's
     n = len(r.drives.named("tick"))
     r.position(4)
-    assert len(r.drives.named("tick")) == n + 1
+    assert len(r.drives.named("tick")) == n + 2
 
 
 def test_a_fault_seen_in_an_observed_frame_stops_at_once(loop_free: Callable[..., Rig]) -> None:
@@ -452,7 +455,10 @@ def test_a_fault_seen_in_an_observed_frame_stops_at_once(loop_free: Callable[...
     bad = DriveStatusFrame(DriveUnit.RL, 0.0, 0.0, True, False, False, True)
     r.clock.t = 0.025
     r.node.handle(r.robot.encode(ok).message)
-    assert r.node.state is ControllerState.TRACKING and r.drives.named("tick") == []
+    # (behaviour change, 2393efe: one tick per controller tick, at its time; none per frame)
+    ticks = [now for _, now in r.drives.named("tick")]
+    assert r.node.state is ControllerState.TRACKING
+    assert ticks == [pytest.approx(k * PERIOD) for k in range(3)]
     r.clock.t = 0.027
     r.node.handle(r.robot.encode(bad).message)
     assert [now for _, now in r.drives.observed] == [pytest.approx(0.025), pytest.approx(0.027)]

@@ -33,13 +33,15 @@ until an explicit, rate-limited recovery, and quick-stops every wheel):
   fault on top of its own SAFE_STOP;
 * ``heartbeat``: while the controller drives the wheels, a wheel whose last status is
   older than :attr:`DbcDrives.status_timeout` = ``drives.heartbeat_loss_ms``, at least
-  3 status periods (``HilTickDivider`` sensor periods each). Checked at every command,
-  counted from the first status of any wheel (a node that never received a status, e.g. a
-  bench without drive units, is not timed out).
+  3 status periods (``HilTickDivider`` sensor periods each). Checked at every tick
+  (:meth:`~DbcDrives.tick`, which the node calls after each tick's commands with the tick's
+  own time: its position frame's event time, so a node that stalled with statuses in its
+  queue does not judge them late), counted from the first status of any wheel (a node
+  that never received a status, e.g. a bench without drive units, is not timed out).
 
 Every fault is raised once per wheel until :meth:`DbcDrives.recover`; a fault still present
 then faults again (never a silent re-enable: a wheel that acknowledged once stays armed). The
-checks run in :meth:`~DbcDrives.observe` and :meth:`~DbcDrives.command`, both called on the
+checks run in :meth:`~DbcDrives.observe` and :meth:`~DbcDrives.tick`, both called on the
 received frames and the ticks, so a re-run of a capture makes the same decisions.
 """
 
@@ -187,14 +189,14 @@ class DbcDrives(Drives):
                 self._raise(now, u, "heartbeat", f"missing for {age * 1e3:.0f} ms")
 
     def tick(self, now: float) -> None:
-        """Nothing to do: no start-up, and the status checks run on the statuses and the
-        commands (:meth:`observe`, :meth:`command`)."""
+        """At the controller's tick (``now``: its safety time, after its commands): while
+        driving, a wheel whose status is older than :attr:`status_timeout` is lost."""
+        if self._driving and self._first is not None:
+            self._check_lost(now)  # the units must be alive to be driven
 
     def command(
         self, now: float, wheels: Sequence[tuple[float, float]], brake: bool = False
     ) -> None:
-        if not brake and self._first is not None:
-            self._check_lost(now)  # the units must be alive to be driven
         # four per tick: Endpoint.send's bookkeeping inlined over the codec's fast path
         encode, send, saturated, angles = self._encode, self.send, self.saturated, self._angles
         for unit, (speed, angle) in enumerate(wheels):

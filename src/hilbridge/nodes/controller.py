@@ -380,7 +380,9 @@ class ControllerNode:
         return self.safety.state
 
     # ------------------------------------------------------------------ ticks
-    def _send_commands(self, out: TickOutput, action: Action) -> None:
+    def _send_commands(self, out: TickOutput, action: Action, at: float | None = None) -> None:
+        """The tick's set-points through the backend; ``at``: the tick's safety time (the
+        event time of its position frame, or its deadline; default: now)."""
         # every protocol, ours included, through the backend: plain (speed, angle) pairs
         w0, w1, w2, w3 = out.wheels
         self._command(
@@ -393,12 +395,13 @@ class ControllerNode:
             ),
             action is Action.STOP,
         )
-        if self._serve_on_tick and (
-            self._recovery_asked or self.drives.faults_pending or self.safety.drive_latched
-        ):
-            # a backend the loop does not service: its faults (found on the commands) and
-            # the recovery (asked, or due by policy) after the tick
-            self._service_drives()
+        if self._serve_on_tick:
+            # a backend the loop does not service: ticked at the tick's own time (frames
+            # that waited while the node stalled are not late), then its faults and the
+            # recovery (asked, or due by policy)
+            self.drives.tick(self._drives_now() if at is None else at)
+            if self._recovery_asked or self.drives.faults_pending or self.safety.drive_latched:
+                self._service_drives()
 
     def _service_drives(self) -> None:
         """Drive start-up and timeouts; their faults and readiness into the safety table."""
@@ -488,8 +491,10 @@ class ControllerNode:
             )
         return out
 
-    def _after_tick(self, out: TickOutput, action: Action, t_rx: float | None = None) -> None:
-        self._send_commands(out, action)
+    def _after_tick(
+        self, out: TickOutput, action: Action, t_rx: float | None = None, at: float | None = None
+    ) -> None:
+        self._send_commands(out, action, at)
         if t_rx is not None:
             # latency: position frame received -> last command frame sent
             self.stats.record(time.perf_counter() - t_rx)
@@ -569,7 +574,7 @@ class ControllerNode:
             self.late_frames += 1
             return
         out = self._run_core(k, action, x, y)
-        self._after_tick(out, action, t_rx)
+        self._after_tick(out, action, t_rx, now)
 
     def on_bad_position(self, rejection: Rejection, event: float | None = None) -> None:
         """A frame on the position ID that the codec rejected (CRC, counter, range ...)."""
@@ -619,7 +624,7 @@ class ControllerNode:
             action = Action.COAST
         k_virtual = self.k_core + 1 if action is Action.COAST else self.k_core
         out = self._run_core(k_virtual, action, math.nan, math.nan)
-        self._after_tick(out, action)
+        self._after_tick(out, action, at=now)
 
     def _kick_watchdog(self) -> None:
         """Feed systemd's watchdog: the loop is alive and its bus works.
