@@ -128,22 +128,28 @@ def test_status_timeout_is_the_heartbeat_loss_at_least_three_status_periods(
 
 def test_a_silent_wheel_is_lost_counted_from_the_first_status_of_any() -> None:
     d = DbcDrives(DrivesConfig(), lambda m: None, period=0.01)  # status_timeout 0.15 s
-    d.command(0.0, [(0.5, 0.0)] * 4)
+
+    def command(now: float, wheels: list[tuple[float, float]], brake: bool = False) -> None:
+        # (2393efe: the check is the node's tick after the commands, at the tick's time)
+        d.command(now, wheels, brake)
+        d.tick(now)
+
+    command(0.0, [(0.5, 0.0)] * 4)
     d.observe(_status(0), 0.25)  # the first status: FL
-    d.command(0.3, [(0.5, 0.0)] * 4)
+    command(0.3, [(0.5, 0.0)] * 4)
     d.observe(_status(0), 0.35)
-    d.command(0.4, [(0.5, 0.0)] * 4)  # 150 ms after the first status: not yet
+    command(0.4, [(0.5, 0.0)] * 4)  # 150 ms after the first status: not yet
     assert d.poll_faults() == []
-    d.command(0.25 + 0.15 + 1 / 512, [(0.5, 0.0)] * 4, brake=True)  # braking: not checked
+    command(0.25 + 0.15 + 1 / 512, [(0.5, 0.0)] * 4, brake=True)  # braking: not checked
     assert d.poll_faults() == []
     now = 0.25 + 0.15 + 1 / 512
-    d.command(now, [(0.5, 0.0)] * 4)
+    command(now, [(0.5, 0.0)] * 4)
     faults = [(f.t, f.axis, f.kind, f.detail) for f in d.poll_faults()]
     assert faults == [
         (now, f"{u} drive unit", "heartbeat", f"DriveStatus_{u} missing for 152 ms")
         for u in ("FR", "RL", "RR")
     ]
-    d.command(1.35, [(0.5, 0.0)] * 4)  # FL's last status 1 s ago
+    command(1.35, [(0.5, 0.0)] * 4)  # FL's last status 1 s ago
     assert [(f.axis, f.detail) for f in d.poll_faults()] == [
         ("FL drive unit", "DriveStatus_FL missing for 1000 ms")
     ]
