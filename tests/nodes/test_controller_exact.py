@@ -1014,3 +1014,14 @@ def test_on_position_without_an_event_time_uses_the_node_clock(rig: Callable[...
         r.node.on_position(PositionFrame(*_xy(k), counter=k), t_rx=0.0)
     assert r.node.k == 2 and r.node.safety.transitions[0].t == 5.0
     assert r.node._last_event == pytest.approx(5.0 + 2 * PERIOD)
+
+
+def test_no_frame_lost_is_a_reach_of_one_period(rig: Callable[..., Rig]) -> None:
+    """The jump check's reach is (1 + lost) periods at max_speed: 4 cm without a loss, so
+    a 6 cm step is a jump (clear of any rounding)."""
+    sp = SafetyParams(stale_periods=10, coast_periods=10, max_speed=4.0, jump_margin=0.0)
+    r = rig(lockstep=True, safety=sp)
+    for k in range(3):
+        r.position(k, 3.0 + 0.03 * k, 1.0)
+    r.position(3, 3.06 + 0.06, 1.0)
+    assert r.node.safety.implausible == {"jump": 1}
