@@ -609,7 +609,12 @@ def outage_mode(args: argparse.Namespace, outage: tuple[float, float]) -> int:
             f"({'MET' if r['recovery_target_met'] else 'MISSED'}: <= 2 s); loadavg "
             f"{r['loadavg_before']}"
         )
-        print(f"    safe stops, why: {'; '.join(r['safe_stop_reasons']) or 'none'}")
+        print(
+            f"    safe stops, why: {'; '.join(r['safe_stop_reasons']) or 'none'}; the machine: "
+            f"{r['machine_stalls']} stalls > {1e3 * STALL_MIN:g} ms of an idle probe, longest "
+            f"{r['machine_stall_max_ms']:.1f} ms; the robot's own longest pause "
+            f"{_f(r['own_pause_max_ms'], '.1f')} ms"
+        )
     return 0
 
 
