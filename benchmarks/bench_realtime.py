@@ -81,7 +81,6 @@ class StallProbe:
     def __init__(self, cpus: set[int] | None = None) -> None:
         self.cpus = sorted(cpus if cpus is not None else os.sched_getaffinity(0))
         self.events: list[tuple[float, float, int]] = []
-        self.wakeups = 0
         self._stop = threading.Event()
         self._threads = [
             threading.Thread(target=self._run, args=(c,), name=f"stall-probe-{c}", daemon=True)
@@ -117,7 +116,6 @@ class StallProbe:
                 time.sleep(wait)
             now = time.monotonic()
             late = now - next_t
-            self.wakeups += 1
             if late > STALL_MIN:
                 self.events.append((now, late, cpu))  # (list.append: atomic under the GIL)
             # after a stall the next deadline is the next one still ahead (no burst)
